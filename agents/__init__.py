@@ -1,0 +1,1 @@
+"""Reference agents (placeholder, see issue 5)."""

@@ -1,0 +1,1 @@
+"""LipsNet: Lipschitz-bounded actor networks (placeholder, see issue 4)."""
