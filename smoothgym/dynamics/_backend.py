@@ -1,0 +1,91 @@
+"""A minimal array namespace so that one dynamics function serves floats, NumPy and torch.
+
+The dynamics in :mod:`smoothgym.dynamics` are written with arithmetic, comparisons, ``abs``, ``%``
+and seven functions (``sin``, ``cos``, ``atan2``, ``clip``, ``floor``, ``interp`` and
+``indicator``, a boolean as 0/1 in the dtype of a reference operand). :func:`namespace` picks
+the implementation matching the input:
+
+* Python floats -> :mod:`math` (the single environments step on floats: no array overhead),
+* NumPy arrays -> NumPy (the native vector environments),
+* torch tensors -> torch (differentiable, for model-based methods).
+
+torch is never imported here: a tensor is recognised by its type's module name.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+
+def _clip_float(x: float, low: float, high: float) -> float:
+    return min(max(x, low), high)
+
+
+def _piecewise_linear(clip: Any) -> Any:
+    """Piecewise-linear interpolation through ``(knots, values)``, constant outside, built from
+    ``clip`` alone so that it exists (and is differentiable) for every backend."""
+
+    def interp(x: Any, knots: tuple[float, ...], values: tuple[float, ...]) -> Any:
+        out = values[0] + 0.0 * x
+        for k in range(len(knots) - 1):
+            width = knots[k + 1] - knots[k]
+            out = out + (values[k + 1] - values[k]) / width * clip(x - knots[k], 0.0, width)
+        return out
+
+    return interp
+
+
+MATH = SimpleNamespace(
+    sin=math.sin, cos=math.cos, atan2=math.atan2, clip=_clip_float, floor=math.floor,
+    indicator=lambda cond, like: float(cond),
+    interp=_piecewise_linear(_clip_float),
+)
+def _clip_numpy(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    # np.minimum/np.maximum: same result as np.clip, several times less overhead on small arrays
+    return np.minimum(np.maximum(x, low), high)
+
+
+NUMPY = SimpleNamespace(
+    sin=np.sin, cos=np.cos, atan2=np.arctan2, clip=_clip_numpy, floor=np.floor,
+    indicator=lambda cond, like: np.asarray(cond, dtype=np.result_type(like, np.float64)),
+    interp=np.interp,  # the same values as _piecewise_linear, one call
+)
+_TORCH: SimpleNamespace | None = None
+
+
+def _torch_namespace() -> SimpleNamespace:
+    global _TORCH
+    if _TORCH is None:
+        import torch
+
+        _TORCH = SimpleNamespace(
+            sin=torch.sin, cos=torch.cos, atan2=torch.atan2, clip=torch.clamp, floor=torch.floor,
+            indicator=lambda cond, like: cond.to(like.dtype),
+            interp=_piecewise_linear(torch.clamp),
+        )
+    return _TORCH
+
+
+def namespace(*xs: Any) -> SimpleNamespace:
+    """The array namespace for the operands: torch if any is a tensor, else NumPy if any is an
+    array, else :mod:`math` (called on every dynamics call, so kept cheap)."""
+    result = MATH
+    for x in xs:
+        kind = type(x)
+        if kind is float or kind is int or kind is bool:
+            continue
+        if kind is np.ndarray or isinstance(x, np.generic):
+            result = NUMPY
+        elif kind.__module__.startswith("torch"):
+            return _torch_namespace()
+    return result
+
+
+def wrap_to_pi(angle: Any) -> Any:
+    """Wrap an angle to [-pi, pi) (floats, arrays and tensors; gradient 1 almost everywhere)."""
+    turns = namespace(angle).floor((angle + math.pi) * (0.5 / math.pi))
+    return angle - (2.0 * math.pi) * turns
