@@ -14,6 +14,7 @@ torch is never imported here: a tensor is recognised by its type's module name.
 
 from __future__ import annotations
 
+import bisect
 import math
 from types import SimpleNamespace
 from typing import Any
@@ -39,10 +40,21 @@ def _piecewise_linear(clip: Any) -> Any:
     return interp
 
 
+def _interp_float(x: float, knots: tuple[float, ...], values: tuple[float, ...]) -> float:
+    """Scalar piecewise-linear interpolation with :func:`numpy.interp`'s formula and clamping."""
+    if x <= knots[0]:
+        return values[0]
+    if x >= knots[-1]:
+        return values[-1]
+    k = bisect.bisect_right(knots, x) - 1
+    slope = (values[k + 1] - values[k]) / (knots[k + 1] - knots[k])
+    return slope * (x - knots[k]) + values[k]
+
+
 MATH = SimpleNamespace(
     sin=math.sin, cos=math.cos, atan2=math.atan2, clip=_clip_float, floor=math.floor,
     indicator=lambda cond, like: float(cond),
-    interp=_piecewise_linear(_clip_float),
+    interp=_interp_float,
 )
 def _clip_numpy(x: np.ndarray, low: float, high: float) -> np.ndarray:
     # np.minimum/np.maximum: same result as np.clip, several times less overhead on small arrays

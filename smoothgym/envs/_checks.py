@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -25,6 +26,19 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     if not np.isfinite(a).all():
         raise ValueError(f"action must be finite, got {a.tolist()}")
     return a
+
+
+def scalar_action(action: Any) -> float:
+    """The single value of a one-dimensional action, validated as :func:`check_action` does.
+
+    The common case (a float array of shape ``(1,)`` holding a finite number) takes a fast path;
+    anything else goes through :func:`check_action` for its checks and error messages.
+    """
+    if type(action) is np.ndarray and action.shape == (1,):
+        value = float(action[0])
+        if math.isfinite(value):
+            return value
+    return float(check_action(action, (1,))[0])
 
 
 def check_options(options: Mapping[str, Any] | None, allowed: Iterable[str]) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
 from smoothgym.dynamics import double_integrator as di
-from smoothgym.envs._checks import check_action, check_bounds, check_options, finite_array
+from smoothgym.envs._checks import check_bounds, check_options, finite_array, scalar_action
 from smoothgym.envs._vector import NativeVectorEnv
 
 
@@ -119,7 +119,7 @@ class DoubleIntegratorEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._has_state:
             raise RuntimeError("call reset() before step()")
-        a = di.clip_action(float(check_action(action, (1,))[0]))
+        a = di.clip_action(scalar_action(action))
         x1, x2 = self._x1, self._x2
         reward = di.reward(x1, x2, a)
         self._x1, self._x2 = di.step(x1, x2, a)

@@ -11,7 +11,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
 from smoothgym.dynamics import vehicle as veh
-from smoothgym.envs._checks import check_action, check_bounds, check_options, finite_array
+from smoothgym.envs._checks import check_bounds, check_options, finite_array, scalar_action
 from smoothgym.envs._vector import NativeVectorEnv
 
 #: Half-widths of the default start errors [delta_rho, delta_alpha, v, w] (reference code).
@@ -82,6 +82,32 @@ def _check_start_options(opts: dict[str, Any], batch: int | None) -> dict[str, n
             )
         out["state"] = state
     return out
+
+
+class ReferenceWindow:
+    """The reference ahead of ``n`` envs: ``values[i, j] = y_ref(t0_j + (k_j + i) dt)``.
+
+    Rows are the offsets ``i = 0..preview`` (row 0 is the current reference, rows 1.. the
+    preview), columns the envs. A step shifts the rows and evaluates the reference only at the new
+    far end, instead of ``preview + 1`` times. Shared by the single env (``n = 1``, scalar times,
+    evaluated with :mod:`math`) and the vector env (array times).
+    """
+
+    def __init__(self, reference: str, preview: int, n: int, dt: float) -> None:
+        self.reference, self.preview, self.dt = reference, preview, dt
+        self._offsets = np.arange(preview + 1)[:, None]
+        self.values = np.zeros((preview + 1, n))
+
+    def fill(self, cols: Any, t0: Any) -> None:
+        """Start the window of envs ``cols`` at reference time(s) ``t0`` (step count 0)."""
+        times = np.asarray(t0, dtype=np.float64) + self._offsets * self.dt  # (preview + 1, m)
+        self.values[:, cols] = veh.reference_y(times, self.reference)
+
+    def advance(self, t_far: Any) -> None:
+        """Shift by one step; ``t_far = t0 + (k + preview) dt`` is the new far end's time."""
+        values = self.values
+        values[:-1] = values[1:]
+        values[-1] = veh.reference_y(t_far, self.reference)
 
 
 class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -178,7 +204,7 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self._half, self._t0_bounds = _start_sampler(reference, init_errors, t0_range)
         self.observation_space, self.action_space = _spaces(self.preview)
-        self._ahead = np.arange(1, self.preview + 1)
+        self._window = ReferenceWindow(reference, self.preview, 1, self.dt)
         self._y = self._phi = self._v = self._w = self._t0 = 0.0
         self._k = 0
         self._drho = self._dalpha = 0.0
@@ -204,6 +230,7 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t0, self._k = t0, 0
         self._y, self._phi = veh.ground_state(drho, dalpha, t0, self.reference)
         self._v, self._w = v, w
+        self._window.fill(slice(None), t0)
         self._last_action = 0.0
         self._has_state = True
         return self._observe(), self._info()
@@ -211,10 +238,11 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._has_state:
             raise RuntimeError("call reset() before step()")
-        delta = veh.clip_steer(float(check_action(action, (1,))[0]))
+        delta = veh.clip_steer(scalar_action(action))
         reward = veh.reward(self._drho, self._dalpha, self._v, self._w, delta)
         self._y, self._phi, self._v, self._w = veh.step(self._y, self._phi, self._v, self._w, delta)
         self._k += 1
+        self._window.advance(self._t0 + (self._k + self.preview) * self.dt)
         obs = self._observe()
         terminated = bool(veh.terminated(self._drho, self._dalpha))
         if terminated:
@@ -223,13 +251,13 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, float(reward), terminated, False, self._info()
 
     def _observe(self) -> np.ndarray:
-        t = self.t
-        self._drho, self._dalpha = veh.tracking_errors(self._y, self._phi, t, self.reference)
+        ref = self._window.values
+        self._drho, self._dalpha = veh.tracking_errors(
+            self._y, self._phi, self.t, self.reference, float(ref[0, 0])
+        )
         obs = np.empty(N_STATE_OBS + self.preview, dtype=np.float32)
         obs[:N_STATE_OBS] = (self._drho, self._dalpha, veh.PARAMS.u, self._v, self._w)
-        if self.preview:
-            future = self._t0 + (self._k + self._ahead) * self.dt
-            obs[N_STATE_OBS:] = self._y - veh.reference_y(future, self.reference)
+        np.subtract(self._y, ref[1:, 0], out=obs[N_STATE_OBS:], casting="same_kind")
         return obs
 
     def _info(self) -> dict[str, Any]:
@@ -249,7 +277,7 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
 
         return render_vehicle(
             self.t, self._y, self._phi, self.reference, self._last_action, self._drho,
-            self.dt * self._ahead,
+            self.dt * np.arange(1, self.preview + 1),
         )
 
 
@@ -293,10 +321,7 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         n = self.num_envs
         self._y, self._phi, self._v, self._w, self._t0 = (np.zeros(n) for _ in range(5))
         self._drho, self._dalpha = np.zeros(n), np.zeros(n)
-        # Sliding window of the reference: _ref[:, i] = y_ref(t0 + (k + i) dt), i = 0..preview.
-        # Each step shifts it by one column and computes only the newest one.
-        self._window = np.arange(preview + 1)
-        self._ref = np.zeros((n, preview + 1))
+        self._window = ReferenceWindow(reference, preview, n, self.dt)
         self._all = np.ones(n, dtype=np.bool_)
 
     @property
@@ -314,13 +339,13 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         if "state" in opts:
             errors = np.broadcast_to(opts["state"], (self.num_envs, 4))[rows]
         self._t0[rows] = t0
-        self._ref[rows] = veh.reference_y(t0[:, None] + self._window * self.dt, self.reference)
+        self._window.fill(rows, t0)
         self._y[rows], self._phi[rows] = veh.ground_state(
             errors[:, 0], errors[:, 1], t0, self.reference
         )
         self._v[rows], self._w[rows] = errors[:, 2], errors[:, 3]
         self._drho[rows], self._dalpha[rows] = veh.tracking_errors(
-            self._y[rows], self._phi[rows], t0, self.reference, self._ref[rows, 0]
+            self._y[rows], self._phi[rows], t0, self.reference, self._window.values[0, rows]
         )
 
     def _transition(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -328,11 +353,9 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         reward = veh.reward(self._drho, self._dalpha, self._v, self._w, delta)
         self._y, self._phi, self._v, self._w = veh.step(self._y, self._phi, self._v, self._w, delta)
         k = self._steps + 1
-        ref = self._ref
-        ref[:, :-1] = ref[:, 1:]
-        ref[:, -1] = veh.reference_y(self._t0 + (k + self.preview) * self.dt, self.reference)
+        self._window.advance(self._t0 + (k + self.preview) * self.dt)
         self._drho, self._dalpha = veh.tracking_errors(
-            self._y, self._phi, self._t0 + k * self.dt, self.reference, ref[:, 0]
+            self._y, self._phi, self._t0 + k * self.dt, self.reference, self._window.values[0]
         )
         terminated = veh.terminated(self._drho, self._dalpha)
         reward -= veh.TERMINATION_PENALTY * terminated
@@ -342,7 +365,8 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         obs = np.empty((self.num_envs, N_STATE_OBS + self.preview), dtype=np.float32)
         obs[:, 0], obs[:, 1], obs[:, 2] = self._drho, self._dalpha, veh.PARAMS.u
         obs[:, 3], obs[:, 4] = self._v, self._w
-        obs[:, N_STATE_OBS:] = self._y[:, None] - self._ref[:, 1:]
+        ahead = self._window.values[1:].T
+        np.subtract(self._y[:, None], ahead, out=obs[:, N_STATE_OBS:], casting="same_kind")
         return obs
 
     def _info(self) -> dict[str, Any]:
