@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import smoothgym  # noqa: F401
+from smoothgym.envs.double_integrator import DoubleIntegratorEnv
 
 ENV_ID = "SmoothGym/DoubleIntegrator-v0"
 DT = 0.05
@@ -149,7 +150,7 @@ def test_invalid_constructor_arguments() -> None:
     with pytest.raises(ValueError, match="low must be <= high"):
         gym.make(ENV_ID, init_low=1.0, init_high=-1.0)
     with pytest.raises(ValueError, match="render_mode"):
-        gym.make(ENV_ID, render_mode="human")
+        DoubleIntegratorEnv(render_mode="ansi")
     with pytest.raises(ValueError, match="finite"):
         gym.make(ENV_ID, init_low=np.nan)
 
@@ -175,3 +176,17 @@ def test_step_property_matches_matrix_form(x1: float, x2: float, a: float) -> No
     y1, y2, r_ref, done_ref = reference_step(x1, x2, a)
     np.testing.assert_allclose(env.state, [y1, y2], rtol=1e-12, atol=1e-12)
     assert reward == pytest.approx(r_ref, rel=1e-12) and terminated == done_ref
+
+
+def test_a_whole_episode_can_be_recorded() -> None:
+    """Rendering is cheap enough to keep every frame of an episode (RenderCollection)."""
+    env = gym.wrappers.RenderCollection(gym.make(ENV_ID, render_mode="rgb_array"))
+    obs, _ = env.reset(seed=0)
+    steps, done = 0, False
+    while not done:  # the discounted LQR feedback of REFERENCE section 1
+        action = np.array([-(1.1776 * obs[0] + 1.6861 * obs[1])], np.float32)
+        obs, _, terminated, truncated, _ = env.step(action)
+        steps, done = steps + 1, terminated or truncated
+    frames = env.render()
+    assert steps == 200 and not terminated
+    assert len(frames) == steps + 1 and all(f.shape == frames[0].shape for f in frames)

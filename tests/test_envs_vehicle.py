@@ -14,6 +14,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import smoothgym  # noqa: F401
+from smoothgym.envs.vehicle_tracking import VehicleTrackingEnv
 
 IDS = {"sine": "SmoothGym/VehicleSine-v0", "double_line": "SmoothGym/VehicleDoubleLine-v0"}
 KF, KR, LF, LR, M, IZ, U, DT = -128915.5, -85943.6, 1.06, 1.85, 1412.0, 1536.7, 5.0, 0.1
@@ -199,12 +200,12 @@ def test_custom_start_arguments(ref: str) -> None:
         ({"init_errors": (1.0, 0.5)}, "init_errors"),
         ({"init_errors": (1.0, 0.5, -0.1, 0.1)}, "init_errors"),
         ({"t0_range": (5.0, 1.0)}, "low must be <= high"),
-        ({"render_mode": "human"}, "render_mode"),
+        ({"render_mode": "ansi"}, "render_mode"),
     ],
 )
 def test_invalid_constructor_arguments(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        gym.make(IDS["sine"], **kwargs)
+        VehicleTrackingEnv(**kwargs)
 
 
 @pytest.mark.parametrize(
