@@ -12,25 +12,30 @@ from typing import Any
 
 import gymnasium as gym
 
+from smoothgym.setups import PAPER_SETUPS
+
 NAMESPACE = "SmoothGym"
 
 #: The paper's control environments: id -> (entry point, vector entry point, steps, kwargs).
+#: The entry points are factories (smoothgym.setups.control) that build the env class and add
+#: ``obs_noise=`` (None, "paper" or a sigma) through ObservationNoise; ``env.unwrapped`` is the
+#: env class.
 CONTROL_ENVS: dict[str, tuple[str, str, int, dict[str, Any]]] = {
     f"{NAMESPACE}/DoubleIntegrator-v0": (
-        "smoothgym.envs.double_integrator:DoubleIntegratorEnv",
-        "smoothgym.envs.double_integrator:DoubleIntegratorVectorEnv",
+        "smoothgym.setups.control:make_double_integrator",
+        "smoothgym.setups.control:make_double_integrator_vector",
         200,
         {},
     ),
     f"{NAMESPACE}/VehicleSine-v0": (
-        "smoothgym.envs.vehicle_tracking:VehicleTrackingEnv",
-        "smoothgym.envs.vehicle_tracking:VehicleTrackingVectorEnv",
+        "smoothgym.setups.control:make_vehicle_tracking",
+        "smoothgym.setups.control:make_vehicle_tracking_vector",
         200,
         {"reference": "sine"},
     ),
     f"{NAMESPACE}/VehicleDoubleLine-v0": (
-        "smoothgym.envs.vehicle_tracking:VehicleTrackingEnv",
-        "smoothgym.envs.vehicle_tracking:VehicleTrackingVectorEnv",
+        "smoothgym.setups.control:make_vehicle_tracking",
+        "smoothgym.setups.control:make_vehicle_tracking_vector",
         200,
         {"reference": "double_line"},
     ),
@@ -49,6 +54,11 @@ def register_envs() -> None:
             max_episode_steps=steps,
             kwargs=dict(kwargs),
         )
+    # The paper's DMControl and Humanoid setups (smoothgym.setups; heavy imports on make only).
+    for env_id, (entry, steps, kwargs) in PAPER_SETUPS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(id=env_id, entry_point=entry, max_episode_steps=steps, kwargs=dict(kwargs))
 
 
 def registered_ids() -> list[str]:

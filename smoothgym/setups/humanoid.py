@@ -1,0 +1,60 @@
+"""The paper's Humanoid setup (section 4.4): Gymnasium's MuJoCo Humanoid behind ActionBounds.
+
+``gym.make("SmoothGym/Humanoid-v0")`` is Gymnasium's ``Humanoid-v5`` (348 observations by
+default, 17 actions bounded to [-0.4, 0.4]) with the agent acting in [-1, 1]^17;
+``version="v4"`` selects ``Humanoid-v4``, the paper's 376-dimensional observation. The paper
+added no observation noise here, so ``obs_noise="paper"`` adds none; a number or per-dimension
+sigma adds ObservationNoise. ``env.unwrapped.dt`` is MuJoCo's 0.015 s (frame skip 5). MuJoCo is
+imported only when the env is made.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["HUMANOID_VERSIONS", "make_humanoid"]
+
+_MUJOCO_EXTRA = 'pip install "smoothgym[mujoco]"'
+
+#: version -> flat observation size with the default arguments.
+HUMANOID_VERSIONS: dict[str, int] = {"v4": 376, "v5": 348}
+
+
+def _require_mujoco() -> None:
+    try:
+        import mujoco  # noqa: F401
+    except ImportError as e:
+        raise ImportError(
+            f"the Humanoid setup needs MuJoCo ({e}); install it with {_MUJOCO_EXTRA}"
+        ) from e
+
+
+def make_humanoid(
+    version: str = "v5",
+    action_mode: str = "clip",
+    obs_noise: Any = None,
+    noise_distribution: str = "uniform",
+    **kwargs: Any,
+) -> Any:
+    """Build ``Humanoid-<version>`` (extra ``kwargs`` go to its constructor) behind ActionBounds.
+
+    Args:
+        version: ``"v5"`` (default) or ``"v4"`` (the paper's 376 observations).
+        action_mode: ActionBounds's ``mode``, ``"clip"`` or ``"tanh"``.
+        obs_noise: None or ``"paper"`` (no noise, as in the paper), or a sigma.
+        noise_distribution: ``"uniform"`` or ``"gaussian"``.
+    """
+    if version not in HUMANOID_VERSIONS:
+        raise ValueError(f"version must be one of {sorted(HUMANOID_VERSIONS)}, got {version!r}")
+    _require_mujoco()
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    from smoothgym.setups.control import with_obs_noise
+    from smoothgym.wrappers import ActionBounds
+
+    spec = gym.spec(f"Humanoid-{version}")
+    env = load_env_creator(spec.entry_point)(**{**spec.kwargs, **kwargs})
+    env.paper_obs_noise = 0.0  # the paper's level: none (ObservationNoise(env, "paper") reads it)
+    env = ActionBounds(env, mode=action_mode)
+    return with_obs_noise(env, None if obs_noise == "paper" else obs_noise, noise_distribution)

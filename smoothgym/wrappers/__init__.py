@@ -1,0 +1,14 @@
+"""Smoothness wrappers for any Gymnasium environment.
+
+- :class:`RecordActionFluctuation`: per-episode action-smoothness scores in ``info["smoothness"]``
+- :class:`ObservationNoise`: reproducible U(-sigma, sigma) / N(0, sigma^2) observation noise
+- :class:`ActionBounds`: the agent acts in [-1, 1]^n, the env receives its own bounds
+
+Vector versions (NEXT_STEP and SAME_STEP autoreset) are in :mod:`smoothgym.wrappers.vector`.
+"""
+
+from smoothgym.wrappers.action_bounds import ActionBounds
+from smoothgym.wrappers.action_fluctuation import RecordActionFluctuation
+from smoothgym.wrappers.observation_noise import ObservationNoise
+
+__all__ = ["ActionBounds", "ObservationNoise", "RecordActionFluctuation"]

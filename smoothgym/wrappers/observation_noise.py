@@ -1,0 +1,91 @@
+"""Additive observation noise for robustness studies (Gymnasium has no state-noise wrapper)."""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.core import ActType, ObsType
+from gymnasium.utils import RecordConstructorArgs
+
+from smoothgym.wrappers._common import (
+    check_distribution,
+    clip_bounds,
+    fill_noise,
+    noise_dtype,
+    noise_generator,
+    resolve_sigma,
+)
+
+__all__ = ["ObservationNoise"]
+
+
+class ObservationNoise(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordConstructorArgs):
+    """Add U(-sigma, sigma) (or N(0, sigma^2)) noise to every observation, reproducibly.
+
+    Each observation returned by :meth:`reset` and :meth:`step` becomes ``obs + noise`` with
+    independent noise per dimension and per step; the clean observation is in
+    ``info["clean_obs"]`` (if an inner ObservationNoise already set it, it is kept: it is the
+    observation before any noise). Observation space and dtype are unchanged; with ``clip=True``
+    (default) a noisy observation is clipped to the finite bounds of the space so it stays inside
+    it (unbounded dimensions, the usual case, are not touched).
+
+    The noise comes from the wrapper's own ``numpy.random.Generator`` (:attr:`noise_rng`),
+    re-seeded by ``reset(seed=s)`` from ``SeedSequence(s, spawn_key=(NOISE_STREAM_KEY,))``: the
+    same seed gives the same noise, and the stream is independent of the env's own
+    ``np_random`` (seeded from the same ``s``; for Shimmy's envs a legacy RandomState).
+    ``reset()`` without a seed continues the stream.
+
+    Args:
+        env: an env with a floating-point Box observation space (flatten a Dict first with
+            ``gymnasium.wrappers.FlattenObservation``).
+        sigma: the noise scale: a number, one number per observation dimension, or ``"paper"``
+            for ``env.unwrapped.paper_obs_noise`` (the paper's level for SmoothGym envs).
+        distribution: ``"uniform"`` (U(-sigma, sigma), the paper's) or ``"gaussian"``
+            (N(0, sigma^2): sigma is the standard deviation).
+        clip: clip noisy observations to the space's finite bounds.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env[ObsType, ActType],
+        sigma: float | Any,
+        distribution: str = "uniform",
+        clip: bool = True,
+    ) -> None:
+        # Arrays are recorded as lists so specs compare cleanly when gym.make re-creates them.
+        recorded = sigma.tolist() if isinstance(sigma, np.ndarray) else sigma
+        RecordConstructorArgs.__init__(self, sigma=recorded, distribution=distribution, clip=clip)
+        gym.Wrapper.__init__(self, env)
+        self.sigma, _ = resolve_sigma(sigma, env, env.observation_space)
+        self.distribution = check_distribution(distribution)
+        space = env.observation_space
+        self._dtype = space.dtype
+        self._noise = np.zeros(space.shape, dtype=noise_dtype(space.dtype))
+        self._sigma = self.sigma.astype(self._noise.dtype)
+        self._bounds = clip_bounds(space) if clip else None
+        self.noise_rng = noise_generator(None)
+
+    def _noisy(self, obs: Any, info: dict[str, Any]) -> np.ndarray:
+        clean = np.asarray(obs)
+        fill_noise(self.noise_rng, self._noise, self._sigma, self.distribution)
+        noisy = np.add(clean, self._noise, dtype=self._dtype)
+        if self._bounds is not None:
+            np.clip(noisy, self._bounds[0], self._bounds[1], out=noisy)
+        info.setdefault("clean_obs", obs)
+        return noisy
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[ObsType, dict[str, Any]]:
+        """Reset the env (and, given a seed, the noise stream); return the noisy observation."""
+        if seed is not None:
+            self.noise_rng = noise_generator(seed)
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._noisy(obs, info), info  # type: ignore[return-value]
+
+    def step(self, action: ActType) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Step the env and return the noisy observation (clean one in info["clean_obs"])."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._noisy(obs, info), reward, terminated, truncated, info  # type: ignore[return-value]

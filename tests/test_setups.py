@@ -1,0 +1,153 @@
+"""The paper's DMControl (Shimmy) and Humanoid (MuJoCo) setups, and their lazy imports."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import smoothgym  # noqa: F401
+from smoothgym.setups import DMC_SETUPS, PAPER_SETUPS
+from smoothgym.wrappers import ObservationNoise, RecordActionFluctuation
+
+DMC_IDS = {
+    "SmoothGym/CartpoleSwingup-v0": ("cartpole-swingup", 5, 1, 0.01),
+    "SmoothGym/ReacherEasy-v0": ("reacher-easy", 6, 2, 0.02),
+    "SmoothGym/CheetahRun-v0": ("cheetah-run", 17, 6, 0.01),
+    "SmoothGym/WalkerWalk-v0": ("walker-walk", 24, 6, 0.025),
+}
+
+
+@pytest.fixture(autouse=True)
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
+
+
+def test_paper_noise_table_with_dimension_fixes():
+    # table 15, with REFERENCE's fixes: reacher has 6 dimensions, cheetah 17 (not 18) values
+    assert DMC_SETUPS["cartpole-swingup"].paper_obs_noise == (0.1, 0.1, 0.1, 0.2, 0.2)
+    assert DMC_SETUPS["reacher-easy"].paper_obs_noise == (0.001,) * 6
+    cheetah = [0.01, 0.01, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.5, 0.05, 0.1]
+    assert list(DMC_SETUPS["cheetah-run"].paper_obs_noise) == cheetah + [0.5] * 6
+    assert DMC_SETUPS["walker-walk"].paper_obs_noise == (0.25,) * 24
+    for setup in DMC_SETUPS.values():
+        assert len(setup.paper_obs_noise) == setup.obs_size
+    assert DMC_SETUPS["cartpole-swingup"].fluctuation_window == 500
+    assert DMC_SETUPS["reacher-easy"].fluctuation_window == 500
+    assert set(PAPER_SETUPS) == {*DMC_IDS, "SmoothGym/Humanoid-v0"}
+    assert all(i in gym.registry for i in PAPER_SETUPS)
+
+
+def test_import_smoothgym_imports_nothing_heavy():
+    code = (
+        "import sys, smoothgym, smoothgym.wrappers, smoothgym.setups, smoothgym.metrics;"
+        "print(sorted(m for m in ('shimmy', 'dm_control', 'mujoco', 'torch') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("env_id", list(DMC_IDS))
+def test_dmc_setup(env_id):
+    pytest.importorskip("shimmy", reason="shimmy (smoothgym[dmc]) is not installed")
+    pytest.importorskip("dm_control", reason="dm_control (smoothgym[dmc]) is not installed")
+    name, obs_dim, act_dim, dt = DMC_IDS[env_id]
+    env = gym.make(env_id)
+    assert env.spec.max_episode_steps == 1000
+    assert env.observation_space.shape == (obs_dim,) and env.observation_space.dtype == np.float32
+    assert env.action_space == gym.spaces.Box(-1, 1, (act_dim,), env.action_space.dtype)
+    assert env.unwrapped.dt == pytest.approx(dt)
+    obs, _ = env.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.shape == (obs_dim,)
+    # the flat observation is the dm_control dict in the documented key order
+    raw = gym.make(env_id).unwrapped
+    raw_obs, _ = raw.reset(seed=0)
+    keys = [k for k, _ in DMC_SETUPS[name].obs_keys]
+    assert sorted(raw_obs) == keys  # alphabetical, whatever order dm_control uses
+    np.testing.assert_allclose(obs, np.concatenate([np.ravel(raw_obs[k]) for k in keys]), rtol=1e-6)
+    obs, reward, term, trunc, _ = env.step(np.zeros(act_dim))
+    assert env.observation_space.contains(obs) and np.isfinite(reward)
+
+
+@pytest.mark.parametrize("env_id", list(DMC_IDS))
+def test_dmc_paper_noise(env_id):
+    pytest.importorskip("shimmy", reason="shimmy (smoothgym[dmc]) is not installed")
+    pytest.importorskip("dm_control", reason="dm_control (smoothgym[dmc]) is not installed")
+    name = DMC_IDS[env_id][0]
+    env = gym.make(env_id, obs_noise="paper")
+    sigma = np.array(DMC_SETUPS[name].paper_obs_noise)
+    np.testing.assert_array_equal(env.get_wrapper_attr("sigma"), sigma)
+    obs, info = env.reset(seed=3)
+    assert (np.abs(obs - info["clean_obs"]) <= sigma * (1 + 1e-5) + 1e-7).all()
+    wrapped = ObservationNoise(gym.make(env_id), "paper")  # what agents do with a made env
+    np.testing.assert_array_equal(wrapped.sigma, sigma)
+    again = gym.make(env_id, obs_noise="paper")
+    np.testing.assert_array_equal(again.reset(seed=3)[0], obs)  # same seed, same noise and state
+    assert not np.array_equal(again.reset(seed=4)[0], obs)
+
+
+def test_dmc_episode_is_1000_steps_and_scored():
+    pytest.importorskip("shimmy", reason="shimmy (smoothgym[dmc]) is not installed")
+    pytest.importorskip("dm_control", reason="dm_control (smoothgym[dmc]) is not installed")
+    env = RecordActionFluctuation(gym.make("SmoothGym/CartpoleSwingup-v0"), window=500)
+    assert env.dt == pytest.approx(0.01)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for t in range(1, 1001):
+        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, 1))
+        assert not term
+        assert trunc == (t == 1000)
+    assert info["smoothness"]["l"] == 1000
+
+
+def test_missing_shimmy_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "shimmy", None)
+    with pytest.raises(ImportError, match=r'pip install "smoothgym\[dmc\]"'):
+        gym.make("SmoothGym/WalkerWalk-v0")
+
+
+def test_missing_mujoco_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    with pytest.raises(ImportError, match=r'pip install "smoothgym\[mujoco\]"'):
+        gym.make("SmoothGym/Humanoid-v0")
+
+
+def test_dmc_bad_setup():
+    with pytest.raises(ValueError, match="setup must be one of"):
+        gym.make("SmoothGym/CheetahRun-v0", setup="cheetah-walk")
+
+
+@pytest.mark.parametrize(("version", "obs_dim"), [("v5", 348), ("v4", 376)])
+def test_humanoid(version, obs_dim):
+    pytest.importorskip("mujoco", reason="mujoco (smoothgym[mujoco]) is not installed")
+    env = gym.make("SmoothGym/Humanoid-v0", version=version)
+    assert env.observation_space.shape == (obs_dim,)
+    assert env.action_space == gym.spaces.Box(-1, 1, (17,), np.float32)
+    assert env.spec.max_episode_steps == 1000
+    assert env.unwrapped.dt == pytest.approx(0.015)
+    env.reset(seed=0)
+    u = np.linspace(-1, 1, 17, dtype=np.float32)
+    u[0] = 3.0  # clipped to 1
+    _, _, _, _, info = env.step(u)
+    expected = 0.4 * np.clip(u, -1, 1)  # Humanoid's actuators are bounded to [-0.4, 0.4]
+    np.testing.assert_allclose(env.unwrapped.data.ctrl, expected, rtol=1e-6)
+    assert info["action_saturated"] is True
+
+
+def test_humanoid_noise_options():
+    pytest.importorskip("mujoco", reason="mujoco (smoothgym[mujoco]) is not installed")
+    paper = gym.make("SmoothGym/Humanoid-v0", obs_noise="paper")  # the paper used none
+    assert "clean_obs" not in paper.reset(seed=0)[1]
+    assert (ObservationNoise(gym.make("SmoothGym/Humanoid-v0"), "paper").sigma == 0).all()
+    noisy = gym.make("SmoothGym/Humanoid-v0", obs_noise=0.01, action_mode="tanh")
+    obs, info = noisy.reset(seed=0)
+    assert 0 < np.abs(obs - info["clean_obs"]).max() <= 0.01 + 1e-7
+    assert isinstance(noisy.env.env.env, ObservationNoise)
+    with pytest.raises(ValueError, match="version"):
+        gym.make("SmoothGym/Humanoid-v0", version="v3")
