@@ -178,3 +178,44 @@ def test_check_env_and_spec_round_trip():
     again = gym.make(wrapped.spec)
     assert isinstance(again, RecordActionFluctuation)
     assert (again.window, again.fluctuation_queue.maxlen, again.dt) == (30, 7, 0.05)
+
+
+class _MultiActionEnv(gym.Env):
+    """A 3-D Box action space, 40-step episodes: exercises the array-row recording path."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self._t += 1
+        return np.zeros(1, np.float32), 0.0, False, self._t >= 40, {}
+
+
+@pytest.mark.parametrize("capacity", [3, None])
+def test_multi_dimensional_actions_and_growth(capacity):
+    env = RecordActionFluctuation(_MultiActionEnv(), initial_capacity=capacity, scores=ALL)
+    actions, info = run_episode(env, np.random.default_rng(1), seed=0)
+    assert actions.shape == (40, 3)
+    expected = metrics.smoothness_scores(actions, dt=1.0)
+    for key in ALL:
+        assert info["smoothness"][key] == pytest.approx(float(expected[key]), rel=1e-6)
+    manual = np.linalg.norm(np.diff(actions.astype(np.float64), axis=0), axis=1).mean()
+    assert info["smoothness"]["fluctuation"] == pytest.approx(manual, rel=1e-6)
+
+
+def test_one_number_actions_given_as_lists_or_floats():
+    """A (1,) Box accepts arrays, lists and NumPy scalars; the record is the same."""
+    env = RecordActionFluctuation(TimeLimit(DoubleIntegratorEnv(), 4))
+    env.reset(seed=0)
+    for a in (np.array([1.0], np.float32), [2.0], np.array([-1.0]), np.float32(0.5)):
+        try:
+            *_, info = env.step(a)
+        except ValueError:  # the env itself rejects a scalar for a (1,) space: record a list
+            *_, info = env.step([float(a)])
+    assert info["smoothness"]["l"] == 4
+    assert info["smoothness"]["fluctuation"] == pytest.approx((1 + 3 + 1.5) / 3)

@@ -110,6 +110,9 @@ class RecordActionFluctuation(
         # both score episodes with the same code (smoothgym.wrappers._common.score_block).
         self._buffer = np.zeros((int(initial_capacity), 1, *self._shape), dtype=dtype)
         self._rows = self._buffer[:, 0]  # per-step writes index one axis only (faster)
+        # One-number actions (Box (1,) or (), Discrete) are kept as Python numbers: appending
+        # `action.item()` costs less than half a NumPy row write; they fill the buffer at the end.
+        self._values: list[float] | None = [] if int(np.prod(self._shape)) == 1 else None
         self._t = 0
         self.episode_count = 0
         maxlen = check_buffer_length(buffer_length)
@@ -133,24 +136,32 @@ class RecordActionFluctuation(
     @property
     def episode_actions(self) -> np.ndarray:
         """A copy of the actions recorded so far in the current episode, shape (t, *shape)."""
-        return self._buffer[: self._t, 0].copy()
+        return self._recorded()[:, 0].copy()
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[ObsType, dict[str, Any]]:
         """Reset the env and start a new, empty action record."""
         self._t = 0
+        if self._values is not None:
+            self._values.clear()
         return self.env.reset(seed=seed, options=options)
 
     def step(self, action: ActType) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
         """Step the env, record ``action`` and, at an episode's end, report its scores."""
         result = self.env.step(action)  # kept as one tuple: this runs on every step
         t = self._t
-        try:
-            self._rows[t] = action  # the one copy per step
-        except IndexError:  # the episode outlasts the buffer (no check on the fast path)
-            self._grow()
-            self._rows[t] = action
+        if self._values is not None:
+            try:
+                self._values.append(action.item())  # a copy, as a Python number
+            except AttributeError:  # a Python number or a list
+                self._values.append(np.asarray(action).item())
+        else:
+            try:
+                self._rows[t] = action  # the one copy per step
+            except IndexError:  # the episode outlasts the buffer (no check on the fast path)
+                self._grow()
+                self._rows[t] = action
         self._t = t + 1
         if result[2] or result[3]:
             info = result[4]
@@ -162,14 +173,25 @@ class RecordActionFluctuation(
         return result
 
     def _grow(self) -> None:
+        kept = min(self._t, self._buffer.shape[0])
         new = np.zeros((2 * self._buffer.shape[0], 1, *self._shape), dtype=self._buffer.dtype)
-        new[: self._t] = self._buffer[: self._t]
+        new[:kept] = self._buffer[:kept]
         self._buffer = new
         self._rows = new[:, 0]
 
+    def _recorded(self) -> np.ndarray:
+        """The current episode's actions, ``(t, 1, *shape)``."""
+        if self._values is None:
+            return self._buffer[: self._t]
+        while self._t > self._buffer.shape[0]:
+            self._grow()
+        block = self._buffer[: self._t]
+        block.reshape(-1)[:] = self._values
+        return block
+
     def _finish(self) -> dict[str, float]:
         scores = score_column(
-            self._buffer[: self._t],
+            self._recorded(),
             dt=self.dt or 1.0,  # only "hf" uses it, and then it is set
             window=self.window,
             n_discrete=self._n_discrete,
@@ -183,4 +205,6 @@ class RecordActionFluctuation(
             self.score_queues[key].append(value)
         self.episode_count += 1
         self._t = 0  # a step after the end without reset starts a fresh record
+        if self._values is not None:
+            self._values.clear()
         return out
