@@ -1,1 +1,25 @@
-"""LipsNet: Lipschitz-bounded actor networks (placeholder, see issue 4)."""
+"""LipsNet: Lipschitz-constrained actor networks for smooth control (depends on torch only).
+
+* :class:`LipsNet` - LipsNet-G / LipsNet-L (multi-dimensional gradient normalisation with a
+  learned Lipschitz constant), analytic Jacobian, order-proof penalty, exportable inference.
+* :class:`MLPSN` - the spectral-normalisation baseline with per-layer norms.
+* :func:`audit` - empirical check of local gradient norms and pairwise Lipschitz ratios.
+
+See docs/lipsnet.md for the formulas and what is (and is not) guaranteed.
+"""
+
+from __future__ import annotations
+
+from .audit import AuditReport, PairStats, audit, bisect_max_ratio, pair_ratios
+from .mlp_sn import MLPSN
+from .network import LipsNet
+
+__all__ = [
+    "AuditReport",
+    "LipsNet",
+    "MLPSN",
+    "PairStats",
+    "audit",
+    "bisect_max_ratio",
+    "pair_ratios",
+]
