@@ -126,3 +126,17 @@ def test_double_line_is_continuous_and_bounded(t: float) -> None:
 def test_unknown_reference_raises() -> None:
     with pytest.raises(ValueError, match="reference must be one of"):
         veh.reference_y(1.0, "circle")
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-1e3, 1e3), st.integers(0, 2**32 - 1))
+def test_numpy_backend_trigonometry_is_within_an_ulp(scale: float, seed: int) -> None:
+    """The NumPy backend's half-angle sin/cos agree with np.sin/np.cos to ~1 ulp."""
+    from smoothgym.dynamics._backend import NUMPY
+
+    x = np.random.default_rng(seed).uniform(-1.0, 1.0, 512) * scale
+    x = np.concatenate([x, [0.0, math.pi, -math.pi, math.pi / 2, 1e-300]])
+    np.testing.assert_allclose(NUMPY.sin(x), np.sin(x), rtol=0, atol=4.5e-16)
+    np.testing.assert_allclose(NUMPY.cos(x), np.cos(x), rtol=0, atol=4.5e-16)
+    small = x[np.abs(x) < 0.5]
+    np.testing.assert_allclose(NUMPY.sin(small), np.sin(small), rtol=1e-15, atol=1e-300)

@@ -218,6 +218,6 @@ class NativeVectorEnv(VectorEnv):
         for i in rows[pos[rows] + n > width].tolist():
             self._rngs[i].random(out=self._draw_buf[i])
             pos[i] = 0
-        out = self._draw_buf[rows[:, None], pos[rows, None] + np.arange(n)]
+        start = rows * width + pos[rows]  # flat index of each row's next draw
         pos[rows] += n
-        return out
+        return np.take(self._draw_buf.reshape(-1), start[:, None] + np.arange(n))

@@ -362,12 +362,13 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         return reward, terminated
 
     def _observe(self) -> np.ndarray:
-        obs = np.empty((self.num_envs, N_STATE_OBS + self.preview), dtype=np.float32)
-        obs[:, 0], obs[:, 1], obs[:, 2] = self._drho, self._dalpha, veh.PARAMS.u
-        obs[:, 3], obs[:, 4] = self._v, self._w
-        ahead = self._window.values[1:].T
-        np.subtract(self._y[:, None], ahead, out=obs[:, N_STATE_OBS:], casting="same_kind")
-        return obs
+        # Assembled feature-major (contiguous rows), then one transposing float32 copy.
+        rows = np.empty((N_STATE_OBS + self.preview, self.num_envs))
+        rows[0], rows[1], rows[2], rows[3], rows[4] = (
+            self._drho, self._dalpha, veh.PARAMS.u, self._v, self._w
+        )
+        np.subtract(self._y, self._window.values[1:], out=rows[N_STATE_OBS:])
+        return rows.T.astype(np.float32, order="C")
 
     def _info(self) -> dict[str, Any]:
         g = veh.constraint(self._drho)
