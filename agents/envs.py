@@ -1,0 +1,150 @@
+"""Building the environments the agent trains and evaluates on, from Gymnasium wrappers only.
+
+The wrapper stack, innermost first::
+
+    gym.make(env_id)                       # the env, in its own action units
+    FlattenObservation                     # only for Dict observations (DeepMind Control)
+    DtypeObservation(float32)              # what the networks and the replay buffer hold
+    ObservationNoise(sigma)                # only for a non-zero noise level (or "paper")
+    RecordActionFluctuation                # smoothness measured in the env's action units
+    RescaleAction(-1, 1)                   # added by TD3 (training only): the agent's units
+
+Fluctuation is recorded *inside* the rescaling so that it is reported in the env's units, the
+way the paper reports it (e.g. the double integrator's actions in [-5, 5]).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.wrappers import DtypeObservation, FlattenObservation, RescaleAction
+
+#: ``--obs-noise`` accepts a number, a per-dimension list, or this word (the env's
+#: ``paper_obs_noise``, defined by the SmoothGym envs and paper setups).
+PAPER_NOISE = "paper"
+
+NoiseSpec = float | Sequence[float] | str | None
+
+
+def _import_env_packages(env_id: str) -> None:
+    """Register SmoothGym (always) and Shimmy's DeepMind Control ids (when asked for)."""
+    import smoothgym  # noqa: F401  (registers SmoothGym/* ids)
+
+    if env_id.startswith("dm_control/"):
+        try:
+            import shimmy  # noqa: F401  (registers dm_control/* ids)
+        except ImportError as exc:  # pragma: no cover - optional dependency
+            raise ValueError(
+                f"env {env_id!r} needs Shimmy: pip install 'smoothgym[dmc]'"
+            ) from exc
+
+
+def check_noise(obs_noise: NoiseSpec) -> NoiseSpec:
+    """Validate an observation-noise spec early (a non-negative finite scale, list or 'paper')."""
+    if obs_noise is None or isinstance(obs_noise, str):
+        if isinstance(obs_noise, str) and obs_noise != PAPER_NOISE:
+            raise ValueError(f"obs_noise must be a number, a list or {PAPER_NOISE!r}, "
+                             f"got {obs_noise!r}")
+        return obs_noise
+    values = np.atleast_1d(np.asarray(obs_noise, dtype=np.float64))
+    if values.ndim != 1 or not np.all(np.isfinite(values)) or np.any(values < 0):
+        raise ValueError(f"obs_noise must be finite and non-negative, got {obs_noise!r}")
+    return float(values[0]) if np.ndim(obs_noise) == 0 else [float(v) for v in values]
+
+
+def _noise_is_zero(obs_noise: NoiseSpec) -> bool:
+    if obs_noise is None:
+        return True
+    if isinstance(obs_noise, str):
+        return False
+    return bool(np.all(np.asarray(obs_noise, dtype=np.float64) == 0.0))
+
+
+def make_env(
+    env_id: str, obs_noise: NoiseSpec = None, *, record_fluctuation: bool = True,
+    make_kwargs: dict[str, Any] | None = None,
+) -> gym.Env:
+    """``gym.make(env_id)`` plus the observation / noise / smoothness wrappers (see module doc).
+
+    Raises a ValueError for an unknown id, a non-Box action space or a bad noise spec.
+    """
+    if not isinstance(env_id, str) or not env_id:
+        raise ValueError(f"env id must be a non-empty string, got {env_id!r}")
+    obs_noise = check_noise(obs_noise)
+    _import_env_packages(env_id)
+    try:
+        env = gym.make(env_id, **dict(make_kwargs or {}))
+    except gym.error.Error as exc:  # NameNotFound, VersionNotFound, NamespaceNotFound, ...
+        from smoothgym import registered_ids
+
+        raise ValueError(
+            f"unknown env id {env_id!r} ({exc}); SmoothGym ids: {', '.join(registered_ids())}"
+        ) from None
+    check_action_space(env, env_id)
+    env = float_observations(env)
+    if not _noise_is_zero(obs_noise):
+        from smoothgym.wrappers import ObservationNoise
+
+        env = ObservationNoise(env, obs_noise)  # "paper": the env's paper_obs_noise
+    if record_fluctuation:
+        env = record_smoothness(env)
+    return env
+
+
+def record_smoothness(env: gym.Env) -> gym.Env:
+    """``RecordActionFluctuation`` with the env's dt; dt = 1 step (with a warning) if it has none.
+
+    The fluctuation ratio does not depend on dt; only the frequency score "sm" does.
+    """
+    from smoothgym.wrappers import RecordActionFluctuation
+
+    dt = getattr(env.unwrapped, "dt", None)
+    if dt is None:
+        warnings.warn(
+            f"{type(env.unwrapped).__name__} has no dt: smoothness 'sm' uses dt = 1 (per step)",
+            stacklevel=2,
+        )
+        return RecordActionFluctuation(env, dt=1.0)
+    return RecordActionFluctuation(env)
+
+
+def check_action_space(env: gym.Env, name: str = "env") -> spaces.Box:
+    """The env's action space, which must be a bounded 1-D Box (TD3 is for continuous control)."""
+    space = env.action_space
+    if not isinstance(space, spaces.Box):
+        raise ValueError(
+            f"TD3 needs a continuous (Box) action space; {name} has {type(space).__name__} "
+            f"{space}. Use a discrete-action algorithm (e.g. DQN) for it."
+        )
+    if len(space.shape) != 1:
+        raise ValueError(f"{name}: action space must be 1-D, got shape {space.shape}")
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        raise ValueError(f"{name}: action bounds must be finite, got {space.low}, {space.high}")
+    return space
+
+
+def float_observations(env: gym.Env) -> gym.Env:
+    """Flatten Dict observations and cast to float32 (no-op when already a float32 Box)."""
+    space = env.observation_space
+    if isinstance(space, spaces.Dict):
+        env = FlattenObservation(env)
+        space = env.observation_space
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+        raise ValueError(f"observations must be a 1-D Box (or a Dict of them), got {space}")
+    if space.dtype != np.float32:
+        env = DtypeObservation(env, np.float32)
+    return env
+
+
+def normalised_actions(env: gym.Env) -> gym.Env:
+    """Wrap with ``RescaleAction(-1, 1)`` unless the bounds already are [-1, 1]."""
+    space = check_action_space(env)
+    if np.all(space.low == -1.0) and np.all(space.high == 1.0):
+        return env
+    return RescaleAction(env, np.full(space.shape, -1.0, space.dtype),
+                         np.full(space.shape, 1.0, space.dtype))

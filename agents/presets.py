@@ -1,0 +1,89 @@
+"""Per-environment actor options from the LipsNet paper (tables 9, 10, 13, 14; appendix J).
+
+The TD3 hyperparameters themselves are the same everywhere (table 13: "the hyperparameters of
+TD3 are the same in all environments, while only the weight lambda in loss varies"); what varies
+per env is the actor's: LipsNet's penalty weight lambda (``penalty``) and initial Lipschitz
+constant (``k_init``), and MLP-SN's per-layer spectral norms (``layer_norms``).
+
+Resolution order for an actor's options: the actor's own defaults, then the preset for the env
+(if any), then what the user passes. Presets only cover the built-in actors.
+
+The paper trained the double integrator with INFADP (table 9) and the vehicles with SPIL
+(table 10); we take those tables' *actor* settings and use them with TD3. Where the paper gives
+no value we say so in ``source``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Actor options for one env, with where each number comes from."""
+
+    options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    source: str = ""
+
+
+def _lipsnet(k_init: float, penalty: float, **sn: Any) -> dict[str, dict[str, Any]]:
+    opts: dict[str, dict[str, Any]] = {
+        "lipsnet-g": {"k_init": k_init, "penalty": penalty},
+        "lipsnet-l": {"k_init": k_init, "penalty": penalty},
+    }
+    if sn:
+        opts["mlp-sn"] = dict(sn)
+    return opts
+
+
+_DOUBLE_INTEGRATOR = Preset(
+    _lipsnet(1.0, 0.1, layer_norms=1.0),
+    "table 9 (K_init 1, lambda 0.1; the authors' later example used lambda 1e-3) and "
+    "appendix J (MLP-SN with Lipschitz constant 1)",
+)
+_VEHICLE = Preset(_lipsnet(5.0, 1e-3), "table 10 (K_init 5, lambda 1e-3)")
+_CARTPOLE = Preset(_lipsnet(50.0, 1e-3), "tables 13 and 14 (K_init 50, lambda 1e-3)")
+_REACHER = Preset(
+    _lipsnet(50.0, 1e-5, layer_norms=5.8),
+    "tables 13 and 14 (K_init 50, lambda 1e-5); MLP-SN from table 18 (5.8 per layer: the "
+    "setting between the smooth-but-weak 5.5 and the strong-but-rough 6.0)",
+)
+_CHEETAH = Preset(_lipsnet(50.0, 1e-7), "tables 13 and 14 (K_init 50, lambda 1e-7)")
+_WALKER = Preset(_lipsnet(50.0, 1e-5), "tables 13 and 14 (K_init 50, lambda 1e-5)")
+_HUMANOID = Preset(
+    _lipsnet(50.0, 1e-5),
+    "table 13 (K_init 50); the paper gives no lambda for Humanoid: we use 1e-5 (the median of "
+    "table 14, also walker's)",
+)
+
+#: env id -> preset. The SmoothGym ids and the plain Shimmy / Gymnasium ids of the same tasks.
+PRESETS: dict[str, Preset] = {
+    "SmoothGym/DoubleIntegrator-v0": _DOUBLE_INTEGRATOR,
+    "SmoothGym/VehicleSine-v0": _VEHICLE,
+    "SmoothGym/VehicleDoubleLine-v0": _VEHICLE,
+    "SmoothGym/CartpoleSwingup-v0": _CARTPOLE,
+    "dm_control/cartpole-swingup-v0": _CARTPOLE,
+    "SmoothGym/ReacherEasy-v0": _REACHER,
+    "dm_control/reacher-easy-v0": _REACHER,
+    "SmoothGym/CheetahRun-v0": _CHEETAH,
+    "dm_control/cheetah-run-v0": _CHEETAH,
+    "SmoothGym/WalkerWalk-v0": _WALKER,
+    "dm_control/walker-walk-v0": _WALKER,
+    "SmoothGym/Humanoid-v0": _HUMANOID,
+}
+
+
+def preset_options(env_id: str, actor: str) -> dict[str, Any]:
+    """The paper's options for ``actor`` on ``env_id`` (empty when the paper has none)."""
+    preset = PRESETS.get(env_id)
+    if preset is None:
+        return {}
+    return dict(preset.options.get(actor, {}))
+
+
+def preset_source(env_id: str) -> str | None:
+    """Where the preset for ``env_id`` comes from, or None without a preset."""
+    preset = PRESETS.get(env_id)
+    return None if preset is None else preset.source

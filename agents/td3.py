@@ -1,0 +1,553 @@
+"""TD3 (Fujimoto, van Hoof and Meger 2018) with a pluggable actor, in one readable file.
+
+Read top to bottom: the configuration (defaults = the LipsNet paper's table 13), the twin
+critic, the TD target, then the agent: acting (uniform random for ``random_steps``, then the
+actor plus Gaussian exploration noise), and the update (clipped double-Q target with target
+policy smoothing, delayed actor and target updates, Polyak averaging).
+
+Conventions:
+
+* The agent works in normalised action units ``[-1, 1]``; the env is wrapped with Gymnasium's
+  ``RescaleAction`` onto its own bounds. Exploration noise (0.1), target noise (0.2) and its
+  clip (0.5) are therefore fractions of the half-range, as in CleanRL and SB3.
+* Only ``terminated`` stops bootstrapping: a time-limit truncation still bootstraps from the
+  observation it ended on, ``y = r + gamma * (1 - terminated) * min(Q1', Q2')``.
+* The loop alternates ``train_freq`` env steps and ``gradient_steps`` updates (50 / 50 in the
+  paper). Checkpoints happen only between iterations, where the whole state is known.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from agents.actors import (
+    ActorFactory,
+    is_plain_mlp,
+    make_actor,
+    mlp_backward,
+    mlp_forward,
+    resolve_actor_options,
+)
+from agents.buffer import ReplayBuffer
+from agents.envs import check_action_space, float_observations, normalised_actions
+from agents.optim import FusedAdam
+
+
+@dataclass
+class TD3Config:
+    """Every TD3 hyperparameter; the defaults are the paper's table 13 (appendix H)."""
+
+    buffer_size: int = 1_000_000  # replay buffer capacity
+    learning_starts: int = 1000  # "buffer warm-up size": transitions before updates begin
+    batch_size: int = 100
+    gamma: float = 0.99
+    tau: float = 0.005  # target soft-update rate
+    target_noise: float = 0.2  # target policy smoothing std (normalised action units)
+    target_noise_clip: float = 0.5
+    exploration_noise: float = 0.1  # Gaussian exploration std (normalised action units)
+    policy_delay: int = 2  # critic updates per actor / target update
+    random_steps: int = 25_000  # initial uniformly random interaction steps
+    train_freq: int = 50  # env steps per iteration
+    gradient_steps: int = 50  # updates per iteration
+    actor_lr: float = 1e-3  # eta_f
+    k_lr: float = 1e-5  # eta_k, LipsNet's K(x) (ignored by actors without K)
+    critic_lr: float = 1e-3
+    critic_hidden_sizes: tuple[int, ...] = (64, 64)  # ReLU
+
+    def __post_init__(self) -> None:
+        self.critic_hidden_sizes = tuple(int(s) for s in self.critic_hidden_sizes)
+        self.validate()
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        positive_ints = ("buffer_size", "batch_size", "policy_delay", "train_freq")
+        non_negative_ints = ("learning_starts", "random_steps", "gradient_steps")
+        for name in positive_ints + non_negative_ints:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
+            if value < (1 if name in positive_ints else 0):
+                raise ValueError(f"{name} must be {'>= 1' if name in positive_ints else '>= 0'}"
+                                 f", got {value}")
+        for name in ("gamma", "tau"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        for name in ("target_noise", "target_noise_clip", "exploration_noise"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        for name in ("actor_lr", "k_lr", "critic_lr"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if self.learning_starts > self.buffer_size:
+            raise ValueError(f"learning_starts ({self.learning_starts}) must not exceed "
+                             f"buffer_size ({self.buffer_size}): updates would never start")
+        if not self.critic_hidden_sizes or any(s <= 0 for s in self.critic_hidden_sizes):
+            raise ValueError(f"critic_hidden_sizes must be positive, got "
+                             f"{self.critic_hidden_sizes}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["critic_hidden_sizes"] = list(self.critic_hidden_sizes)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TD3Config:
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown TD3Config field(s) {unknown}; valid: {sorted(names)}")
+        return cls(**dict(d))
+
+
+# -- critic -----------------------------------------------------------------------------------
+
+
+class TwinCritic(nn.Module):
+    """Q1 and Q2 as one batched network: layer weights are (2, in, out), one bmm per layer.
+
+    Same function and initialisation as two ``nn.Linear`` MLPs on ``cat(obs, action)``, at half
+    the kernel launches. ``forward`` / ``q1`` are ordinary differentiable functions; the update
+    loop uses :meth:`mse_and_grads` and :meth:`q1_and_action_grad`, which backpropagate through
+    this fixed ReLU MLP by hand (a few bmm's, no autograd graph): on these small networks the
+    autograd engine's per-node overhead was the largest cost of a TD3 update. They are tested
+    against autograd.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], n: int = 2):
+        super().__init__()
+        sizes = (obs_dim + act_dim, *hidden_sizes, 1)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)  # nn.Linear's default init
+            self.weights.append(nn.Parameter(torch.empty(n, fan_in, fan_out).uniform_(-bound,
+                                                                                       bound)))
+            self.biases.append(nn.Parameter(torch.empty(n, 1, fan_out).uniform_(-bound, bound)))
+        # Plain lists of the same Parameter objects: cheap to index in the hot loop (and kept
+        # consistent by deepcopy's memo and by in-place load_state_dict).
+        self._params = (list(self.weights), list(self.biases))
+
+    def forward(
+        self, obs: torch.Tensor, action: torch.Tensor,
+        params: tuple[Sequence[torch.Tensor], Sequence[torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
+        """Both Q values, shape (2, B, 1)."""
+        weights, biases = params if params is not None else self._params
+        h = torch.baddbmm(biases[0], torch.cat([obs, action], dim=-1).expand(len(weights[0]),
+                                                                              -1, -1), weights[0])
+        for w, b in zip(weights[1:], biases[1:], strict=True):
+            h = torch.baddbmm(b, torch.relu(h), w)
+        return h
+
+    def q1(
+        self, obs: torch.Tensor, action: torch.Tensor,
+        params: tuple[Sequence[torch.Tensor], Sequence[torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
+        """Q1 only, shape (B, 1) (the actor's objective)."""
+        weights, biases = params if params is not None else self._params
+        h = torch.addmm(biases[0][0], torch.cat([obs, action], dim=-1), weights[0][0])
+        for w, b in zip(weights[1:], biases[1:], strict=True):
+            h = torch.addmm(b[0], torch.relu(h), w[0])
+        return h
+
+    @torch.no_grad()
+    def mse_and_grads(
+        self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``MSE(Q1, y) + MSE(Q2, y)`` and its gradient w.r.t. ``[*weights, *biases]``."""
+        weights, biases = self._params
+        n = len(weights)
+        h = torch.cat([obs, action], dim=-1).expand(len(weights[0]), -1, -1)
+        inputs = [h]  # the input of every layer (post-ReLU activations after the first)
+        for i in range(n):
+            h = torch.baddbmm(biases[i], h, weights[i])
+            if i < n - 1:
+                h = torch.relu(h)
+                inputs.append(h)
+        diff = h - target
+        loss = diff.square().sum() / target.shape[0]
+        g = diff.mul_(2.0 / target.shape[0])  # dL/dQ, (heads, B, 1)
+        grads: list[torch.Tensor] = [g] * (2 * n)
+        for i in range(n - 1, -1, -1):
+            grads[i] = torch.bmm(inputs[i].transpose(1, 2), g)
+            grads[n + i] = g.sum(dim=1, keepdim=True)
+            if i > 0:  # through layer i's weights, then ReLU (derivative 0 where output is 0)
+                g = torch.bmm(g, weights[i].transpose(1, 2)).mul_(inputs[i] > 0)
+        return loss, grads
+
+    @torch.no_grad()
+    def q1_and_action_grad(
+        self, obs: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``Q1(s, a)`` (B, 1) and ``dQ1/da`` (B, act_dim) (the actor's policy gradient)."""
+        weights, biases = self._params
+        n = len(weights)
+        h = torch.cat([obs, action], dim=-1)
+        acts = []
+        for i in range(n):
+            h = torch.addmm(biases[i][0], h, weights[i][0])
+            if i < n - 1:
+                h = torch.relu(h)
+                acts.append(h)
+        g = weights[-1][0].t().expand(h.shape[0], -1)  # dQ1 / d(last hidden activation)
+        for i in range(n - 2, -1, -1):
+            g = (g * (acts[i] > 0)) @ weights[i][0].t()
+        return h, g[:, obs.shape[-1]:]
+
+
+def td_target(
+    rewards: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """``r + gamma * (1 - terminated) * next_q``: truncated transitions keep bootstrapping."""
+    return rewards + gamma * (1.0 - terminated) * next_q
+
+
+# -- the agent --------------------------------------------------------------------------------
+
+
+class TD3:
+    """TD3 on any Gymnasium env with a bounded Box action space.
+
+    Args:
+        env: the training env (``agents.envs.make_env`` builds the standard stack). It is
+            wrapped here with ``RescaleAction(-1, 1)`` (and float32 observations if needed).
+        actor: a registered actor name (``mlp``, ``mlp-sn``, ``lipsnet-g``, ``lipsnet-l``, ...)
+            or a factory ``(obs_dim, act_dim, **options) -> nn.Module`` (see agents.actors).
+        actor_options: options for the actor (e.g. ``penalty``, ``k_init``, ``layer_norms``).
+        config: TD3 hyperparameters (default: paper table 13).
+        seed: seeds network init (torch), sampling and target noise (a torch Generator),
+            random and exploration actions (a numpy Generator) and the env's first reset.
+    """
+
+    def __init__(
+        self, env: gym.Env, actor: str | ActorFactory = "mlp",
+        actor_options: Mapping[str, Any] | None = None, config: TD3Config | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.config = config if config is not None else TD3Config()
+        if not isinstance(self.config, TD3Config):
+            raise TypeError(f"config must be a TD3Config, got {type(self.config).__name__}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        #: the env's own action space (the agent acts in [-1, 1], RescaleAction maps onto it)
+        self.action_space = check_action_space(env, getattr(env.spec, "id", "env"))
+        self._base_env = float_observations(env)
+        self.env = normalised_actions(self._base_env)
+        self.seed = int(seed)
+        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
+        self.actor_options = (resolve_actor_options(actor, actor_options)
+                              if isinstance(actor, str) else dict(actor_options or {}))
+        self.obs_dim = int(self.env.observation_space.shape[0])
+        self.act_dim = int(self.env.action_space.shape[0])
+        cfg = self.config
+
+        torch.manual_seed(self.seed)
+        self.actor = make_actor(actor, self.obs_dim, self.act_dim, self.actor_options)
+        self.actor_target = copy.deepcopy(self.actor).eval().requires_grad_(False)
+        self.critic = TwinCritic(self.obs_dim, self.act_dim, cfg.critic_hidden_sizes)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self._critic_params = list(self.critic.parameters())  # = [*weights, *biases]
+        self._actor_params = list(self.actor.parameters())
+        # plain Linear/ReLU/Tanh actors (``mlp``) are backpropagated by hand, others by autograd
+        self._plain_actor = is_plain_mlp(self.actor)
+        groups_fn = getattr(self.actor, "param_groups", None)
+        actor_groups = (groups_fn(cfg.actor_lr, cfg.k_lr) if callable(groups_fn)
+                        else [{"params": list(self.actor.parameters()), "lr": cfg.actor_lr}])
+        self.actor_opt = FusedAdam(actor_groups, lr=cfg.actor_lr)
+        self.critic_opt = FusedAdam(self.critic.parameters(), lr=cfg.critic_lr)
+        self._online = list(self.actor.parameters()) + list(self.critic.parameters())
+        self._target = list(self.actor_target.parameters()) + list(
+            self.critic_target.parameters())
+        self._online_buffers = [b for b in self.actor.buffers() if b.is_floating_point()]
+        self._target_buffers = [b for b in self.actor_target.buffers() if b.is_floating_point()]
+
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, self.act_dim)
+        self.gen = torch.Generator().manual_seed(self.seed)  # sampling + target noise
+        self.rng = np.random.default_rng(self.seed)  # random + exploration actions
+
+        # Acting state: a (1, obs_dim) tensor whose numpy view receives each observation.
+        self._obs_t = torch.zeros((1, self.obs_dim))
+        self._obs_np = self._obs_t.numpy()
+        self.obs: np.ndarray | None = None  # current observation, None before the first reset
+        self.global_step = 0
+        self.n_updates = 0
+        self.episodes = 0
+        self.ep_return = 0.0
+        self.ep_length = 0
+        self.last_losses: dict[str, torch.Tensor] = {}
+        self._last_obs_batch: torch.Tensor | None = None
+
+    # -- acting -----------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        self._obs_np[0] = obs
+        return self.actor(self._obs_t)[0].numpy()
+
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action in normalised units [-1, 1] for one observation (eval mode)."""
+        was_training = self.actor.training
+        self.actor.eval()
+        try:
+            return self._act(np.asarray(obs, dtype=np.float32)).copy()
+        finally:
+            self.actor.train(was_training)
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action in the env's own units (what ``RescaleAction`` would send)."""
+        space = self.action_space
+        a = self.policy(np.asarray(obs, dtype=np.float32))
+        return (space.low + (a + 1.0) * 0.5 * (space.high - space.low)).astype(space.dtype)
+
+    def collect(self, n_steps: int) -> list[dict[str, float]]:
+        """Take ``n_steps`` env steps, storing transitions; returns the finished episodes."""
+        cfg, env, buf, rng = self.config, self.env, self.buffer, self.rng
+        if self.obs is None:
+            self.obs, _ = env.reset(seed=self.seed)
+        self.actor.eval()
+        finished: list[dict[str, float]] = []
+        for _ in range(n_steps):
+            if self.global_step < cfg.random_steps:
+                action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+            else:
+                action = self._act(self.obs)
+                if cfg.exploration_noise > 0:
+                    action = action + rng.normal(0.0, cfg.exploration_noise, self.act_dim)
+                action = np.clip(action, -1.0, 1.0, dtype=np.float32)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            buf.add(self.obs, action, float(reward), bool(terminated), next_obs)
+            self.global_step += 1
+            self.ep_return += float(reward)
+            self.ep_length += 1
+            if terminated or truncated:
+                finished.append(self._episode_record(info, bool(terminated)))
+                self.episodes += 1
+                self.ep_return, self.ep_length = 0.0, 0
+                next_obs, _ = env.reset()
+            self.obs = next_obs
+        return finished
+
+    def _episode_record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, float]:
+        rec = {"step": self.global_step, "episode": self.episodes + 1,
+               "return": self.ep_return, "length": self.ep_length,
+               "terminated": float(terminated)}
+        smooth = info.get("smoothness")
+        if isinstance(smooth, Mapping):
+            for key in ("fluctuation", "sm"):
+                if key in smooth:
+                    rec[key] = float(smooth[key])
+        return rec
+
+    # -- learning ---------------------------------------------------------------------------
+
+    def compute_target(self, rewards: torch.Tensor, terminated: torch.Tensor,
+                       next_obs: torch.Tensor, noise: torch.Tensor | None = None
+                       ) -> torch.Tensor:
+        """Clipped double-Q target with target policy smoothing, shape (B, 1).
+
+        ``noise`` is the already scaled and clipped smoothing noise (B, act_dim); drawn here
+        from the agent's generator when not given.
+        """
+        cfg = self.config
+        with torch.no_grad():
+            next_a = (mlp_forward(self.actor_target, next_obs)[-1] if self._plain_actor
+                      else self.actor_target(next_obs))
+            if noise is None and cfg.target_noise > 0:
+                noise = self._target_noise(next_a.shape)
+            if noise is not None:
+                next_a = (next_a + noise).clamp_(-1.0, 1.0)
+            next_q = self.critic_target(next_obs, next_a).amin(dim=0)
+            return td_target(rewards, terminated, next_q, cfg.gamma)
+
+    def _target_noise(self, shape: tuple[int, ...] | torch.Size) -> torch.Tensor:
+        cfg = self.config
+        noise = torch.randn(shape, generator=self.gen).mul_(cfg.target_noise)
+        return noise.clamp_(-cfg.target_noise_clip, cfg.target_noise_clip)
+
+    def update(self, n_updates: int) -> None:
+        """``n_updates`` gradient steps (critic every step, actor and targets every delay).
+
+        The iteration's batches and target-smoothing noise are drawn up front (one random call
+        each); the buffer does not change during the updates, so this is the same distribution
+        as drawing them one by one.
+        """
+        if n_updates <= 0:
+            return
+        cfg, buf = self.config, self.buffer
+        self.actor.train()
+        all_rows = buf.sample_rows(n_updates, cfg.batch_size, self.gen)
+        all_noise = (self._target_noise((n_updates, cfg.batch_size, self.act_dim))
+                     if cfg.target_noise > 0 else None)
+        for i in range(n_updates):
+            batch = buf.split(all_rows[i])
+            target = self.compute_target(batch.rewards, batch.terminated, batch.next_obs,
+                                         None if all_noise is None else all_noise[i])
+            critic_loss, grads = self.critic.mse_and_grads(batch.obs, batch.actions, target)
+            for p, g in zip(self._critic_params, grads, strict=True):
+                p.grad = g
+            self.critic_opt.step()
+            self.n_updates += 1
+            if self.n_updates % cfg.policy_delay == 0:
+                # actor loss -mean Q1(s, mu(s)): dQ1/da by hand, autograd through the actor only
+                # (so any actor works, and LipsNet's penalty gradient is injected as usual)
+                if self._plain_actor:
+                    outs = mlp_forward(self.actor, batch.obs)
+                    q1, dq_da = self.critic.q1_and_action_grad(batch.obs, outs[-1])
+                    grads = mlp_backward(self.actor, outs, dq_da.mul_(-1.0 / cfg.batch_size))
+                    for p, g in zip(self._actor_params, grads, strict=True):
+                        p.grad = g
+                else:
+                    self.actor_opt.zero_grad(set_to_none=True)
+                    actions = self.actor(batch.obs)
+                    q1, dq_da = self.critic.q1_and_action_grad(batch.obs, actions.detach())
+                    actions.backward(dq_da.mul_(-1.0 / cfg.batch_size))
+                self.actor_opt.step()
+                torch._foreach_lerp_(self._target, self._online, cfg.tau)
+                if self._target_buffers:  # e.g. spectral-norm power-iteration vectors
+                    torch._foreach_copy_(self._target_buffers, self._online_buffers)
+                self.last_losses["actor"] = q1.mean().neg()
+                self._last_obs_batch = batch.obs
+        self.last_losses["critic"] = critic_loss
+
+    def iteration(self, total_steps: int) -> list[dict[str, float]]:
+        """One iteration: up to ``train_freq`` env steps, then the matching updates."""
+        cfg = self.config
+        n = min(cfg.train_freq, total_steps - self.global_step)
+        finished = self.collect(n)
+        if len(self.buffer) >= max(cfg.learning_starts, 1):
+            self.update(n * cfg.gradient_steps // cfg.train_freq)
+        return finished
+
+    def learn(
+        self, total_steps: int,
+        callback: Callable[[TD3, list[dict[str, float]]], bool | None] | None = None,
+    ) -> TD3:
+        """Train until ``global_step == total_steps``; ``callback`` returning False stops early.
+
+        The callback runs after every iteration (the only points where the state is complete).
+        """
+        if int(total_steps) < 0:
+            raise ValueError(f"total_steps must be >= 0, got {total_steps}")
+        while self.global_step < total_steps:
+            finished = self.iteration(int(total_steps))
+            if callback is not None and callback(self, finished) is False:
+                break
+        return self
+
+    def lipschitz_stats(self) -> dict[str, float]:
+        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
+        fn = getattr(self.actor, "lipschitz", None)
+        if fn is None or self._last_obs_batch is None:
+            return {}
+        try:
+            with torch.no_grad():
+                k = fn(self._last_obs_batch).reshape(-1)
+        except (AttributeError, NotImplementedError):
+            return {}
+        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
+                "k_min": float(k.min()), "k_max": float(k.max())}
+
+    # -- state ------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly (the env pickled when it can be)."""
+        env_bytes = pickle_env(self._base_env)
+        return {
+            "config": self.config.to_dict(),
+            "actor_name": self.actor_name,
+            "actor_options": jsonable(self.actor_options),
+            "seed": self.seed,
+            "dims": (self.obs_dim, self.act_dim),
+            "actor": self.actor.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "gen_rng": self.gen.get_state(),
+            "np_rng": self.rng.bit_generator.state,
+            "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
+                         "episodes": self.episodes, "ep_return": self.ep_return,
+                         "ep_length": self.ep_length},
+            "obs": None if self.obs is None else np.asarray(self.obs).tolist(),
+            "env": env_bytes,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict`; ValueError when it belongs to a different setup."""
+        mine = {"config": self.config.to_dict(), "actor_name": self.actor_name,
+                "actor_options": jsonable(self.actor_options),
+                "dims": (self.obs_dim, self.act_dim)}
+        for key, expected in mine.items():
+            got = state.get(key)
+            if key == "dims" and got is not None:
+                got = tuple(got)
+            if got != expected:
+                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
+                                 f"this run has {expected!r}")
+        try:
+            for name in ("actor", "actor_target", "critic", "critic_target"):
+                getattr(self, name).load_state_dict(state[name])
+            self.actor_opt.load_state_dict(state["actor_opt"])
+            self.critic_opt.load_state_dict(state["critic_opt"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise ValueError(f"checkpoint mismatch: cannot load networks ({exc})") from None
+        self.buffer.load_state_dict(state["buffer"])
+        torch.set_rng_state(state["torch_rng"])
+        self.gen.set_state(state["gen_rng"])
+        self.rng.bit_generator.state = state["np_rng"]
+        c = state["counters"]
+        self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
+        self.episodes = int(c["episodes"])
+        self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
+        if state.get("env") is not None:
+            self._base_env = pickle.loads(state["env"])
+            self.env = normalised_actions(self._base_env)
+            self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
+        else:
+            # The env could not be pickled: abandon the in-progress episode and start a new one
+            # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
+            self.obs, _ = self.env.reset(seed=self.seed + self.global_step)
+            self.ep_return, self.ep_length = 0.0, 0
+
+
+def pickle_env(env: gym.Env) -> bytes | None:
+    """The env with its full state (cloudpickle: Gymnasium's wrappers hold lambdas), or None.
+
+    None when it does not pickle, or when the base env is an ``EzPickle`` (MuJoCo, Box2D):
+    those unpickle by re-running the constructor, which would silently drop the state.
+    """
+    if isinstance(env.unwrapped, gym.utils.EzPickle):
+        return None
+    try:
+        import cloudpickle
+
+        return cloudpickle.dumps(env)
+    except Exception:  # noqa: BLE001 - whatever stops pickling means "not picklable"
+        return None
+
+
+def jsonable(value: Any) -> Any:
+    """Tuples -> lists recursively, so options compare equal after a JSON round trip."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
