@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import gymnasium as gym
@@ -125,6 +126,50 @@ def check_scores(scores: Any) -> tuple[str, ...]:
 def score_keys(scores: tuple[str, ...], hf_cutoff: float | None) -> tuple[str, ...]:
     """The keys of info["smoothness"], in order."""
     return (*scores, *(("hf",) if hf_cutoff is not None else ()), "l")
+
+
+class ScoreQueues:
+    """What the single-env and vector RecordActionFluctuation share: their scoring settings
+    (validated once, here) and the queues of recent episodes' scores."""
+
+    def _init_scoring(
+        self,
+        env: Any,
+        dt: float | None,
+        window: int | None,
+        buffer_length: int,
+        info_key: str,
+        hf_cutoff: float | None,
+        scores: Any,
+    ) -> None:
+        self.window = check_window(window)
+        if not isinstance(info_key, str) or not info_key:
+            raise ValueError(f"info_key must be a non-empty string, got {info_key!r}")
+        self.info_key = info_key
+        if hf_cutoff is not None and (not np.isfinite(hf_cutoff) or hf_cutoff < 0):
+            raise ValueError(f"hf_cutoff must be a frequency >= 0 in Hz or None, got {hf_cutoff!r}")
+        self.hf_cutoff = hf_cutoff
+        self.scores = check_scores(scores)
+        #: Sampling period (s): the argument or env.unwrapped.dt; needed only for "hf".
+        self.dt = resolve_dt(env, dt, required=hf_cutoff is not None)
+        self.episode_count = 0
+        maxlen = check_buffer_length(buffer_length)
+        #: One deque per score key ("fluctuation", "sm", ..., "l") of the last episodes.
+        self.score_queues: dict[str, deque[float]] = {
+            key: deque(maxlen=maxlen) for key in score_keys(self.scores, hf_cutoff)
+        }
+
+    @property
+    def smoothness_queue(self) -> list[dict[str, float]]:
+        """The last ``buffer_length`` episodes' score dicts, oldest first."""
+        keys = list(self.score_queues)
+        columns = zip(*self.score_queues.values(), strict=True)
+        return [dict(zip(keys, values, strict=True)) for values in columns]
+
+    @property
+    def fluctuation_queue(self) -> deque[float]:
+        """The last ``buffer_length`` episodes' fluctuation ratios (like ``return_queue``)."""
+        return self.score_queues["fluctuation"]
 
 
 def score_column(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -11,13 +10,10 @@ from gymnasium.core import ActType, ObsType
 from gymnasium.utils import RecordConstructorArgs
 
 from smoothgym.wrappers._common import (
+    ScoreQueues,
     action_recorder_spec,
     check_buffer_length,
-    check_scores,
-    check_window,
-    resolve_dt,
     score_column,
-    score_keys,
 )
 
 __all__ = ["RecordActionFluctuation"]
@@ -26,7 +22,7 @@ _DEFAULT_CAPACITY = 1024
 
 
 class RecordActionFluctuation(
-    gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordConstructorArgs
+    gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordConstructorArgs, ScoreQueues
 ):
     """Score how smooth an episode's actions were, the way RecordEpisodeStatistics scores returns.
 
@@ -91,16 +87,7 @@ class RecordActionFluctuation(
             scores=scores,
         )
         gym.Wrapper.__init__(self, env)
-        self.window = check_window(window)
-        if not isinstance(info_key, str) or not info_key:
-            raise ValueError(f"info_key must be a non-empty string, got {info_key!r}")
-        self.info_key = info_key
-        if hf_cutoff is not None and (not np.isfinite(hf_cutoff) or hf_cutoff < 0):
-            raise ValueError(f"hf_cutoff must be a frequency >= 0 in Hz or None, got {hf_cutoff!r}")
-        self.hf_cutoff = hf_cutoff
-        self.scores = check_scores(scores)
-        #: Sampling period (s): the argument or env.unwrapped.dt; needed only for "hf".
-        self.dt = resolve_dt(env, dt, required=hf_cutoff is not None)
+        self._init_scoring(env, dt, window, buffer_length, info_key, hf_cutoff, scores)
         self._shape, dtype, self._n_discrete, self._start = action_recorder_spec(env.action_space)
         if initial_capacity is None:
             spec_steps = env.spec.max_episode_steps if env.spec is not None else None
@@ -114,24 +101,6 @@ class RecordActionFluctuation(
         # `action.item()` costs less than half a NumPy row write; they fill the buffer at the end.
         self._values: list[float] | None = [] if int(np.prod(self._shape)) == 1 else None
         self._t = 0
-        self.episode_count = 0
-        maxlen = check_buffer_length(buffer_length)
-        #: One deque per score key ("fluctuation", "sm", ..., "l") of the last episodes.
-        self.score_queues: dict[str, deque[float]] = {
-            key: deque(maxlen=maxlen) for key in score_keys(self.scores, hf_cutoff)
-        }
-
-    @property
-    def smoothness_queue(self) -> list[dict[str, float]]:
-        """The last ``buffer_length`` episodes' score dicts, oldest first."""
-        keys = list(self.score_queues)
-        columns = zip(*self.score_queues.values(), strict=True)
-        return [dict(zip(keys, values, strict=True)) for values in columns]
-
-    @property
-    def fluctuation_queue(self) -> deque[float]:
-        """The last ``buffer_length`` episodes' fluctuation ratios (like ``return_queue``)."""
-        return self.score_queues["fluctuation"]
 
     @property
     def episode_actions(self) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -10,14 +9,11 @@ from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from smoothgym.wrappers._common import (
+    ScoreQueues,
     action_recorder_spec,
     autoreset_mode,
     check_buffer_length,
-    check_scores,
-    check_window,
-    resolve_dt,
     score_block,
-    score_keys,
 )
 
 __all__ = ["RecordActionFluctuation"]
@@ -25,7 +21,7 @@ __all__ = ["RecordActionFluctuation"]
 _DEFAULT_CAPACITY = 256
 
 
-class RecordActionFluctuation(VectorWrapper, RecordConstructorArgs):
+class RecordActionFluctuation(VectorWrapper, RecordConstructorArgs, ScoreQueues):
     """Per-episode action-smoothness scores of every sub-env of a vector env.
 
     The vector counterpart of :class:`smoothgym.wrappers.RecordActionFluctuation`, modelled on
@@ -74,16 +70,7 @@ class RecordActionFluctuation(VectorWrapper, RecordConstructorArgs):
             scores=scores,
         )
         VectorWrapper.__init__(self, env)
-        self.window = check_window(window)
-        if not isinstance(info_key, str) or not info_key:
-            raise ValueError(f"info_key must be a non-empty string, got {info_key!r}")
-        self.info_key = info_key
-        if hf_cutoff is not None and (not np.isfinite(hf_cutoff) or hf_cutoff < 0):
-            raise ValueError(f"hf_cutoff must be a frequency >= 0 in Hz or None, got {hf_cutoff!r}")
-        self.hf_cutoff = hf_cutoff
-        self.scores = check_scores(scores)
-        #: Sampling period (s): the argument or env.unwrapped.dt; needed only for "hf".
-        self.dt = resolve_dt(env, dt, required=hf_cutoff is not None)
+        self._init_scoring(env, dt, window, buffer_length, info_key, hf_cutoff, scores)
         self._next_step = autoreset_mode(env) == AutoresetMode.NEXT_STEP
         self._shape, dtype, self._n_discrete, self._start_index = action_recorder_spec(
             env.single_action_space
@@ -101,24 +88,6 @@ class RecordActionFluctuation(VectorWrapper, RecordConstructorArgs):
         self._done = np.zeros(n, dtype=bool)
         self._prev_done = np.zeros(n, dtype=bool)
         self._any_prev_done = False
-        self.episode_count = 0
-        maxlen = check_buffer_length(buffer_length)
-        #: One deque per score key ("fluctuation", "sm", ..., "l") of the last episodes.
-        self.score_queues: dict[str, deque[float]] = {
-            key: deque(maxlen=maxlen) for key in score_keys(self.scores, hf_cutoff)
-        }
-
-    @property
-    def smoothness_queue(self) -> list[dict[str, float]]:
-        """The last ``buffer_length`` episodes' score dicts, oldest first."""
-        keys = list(self.score_queues)
-        columns = zip(*self.score_queues.values(), strict=True)
-        return [dict(zip(keys, values, strict=True)) for values in columns]
-
-    @property
-    def fluctuation_queue(self) -> deque[float]:
-        """The last ``buffer_length`` episodes' fluctuation ratios (like ``return_queue``)."""
-        return self.score_queues["fluctuation"]
 
     def reset(
         self, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
