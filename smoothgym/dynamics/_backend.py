@@ -1,7 +1,7 @@
 """A minimal array namespace so that one dynamics function serves floats, NumPy and torch.
 
 The dynamics in :mod:`smoothgym.dynamics` are written with arithmetic, comparisons, ``abs``, ``%``
-and seven functions (``sin``, ``cos``, ``atan2``, ``clip``, ``floor``, ``interp`` and
+and eight functions (``sin``, ``cos``, ``sincos``, ``atan2``, ``clip``, ``floor``, ``interp`` and
 ``indicator``, a boolean as 0/1 in the dtype of a reference operand). :func:`namespace` picks
 the implementation matching the input:
 
@@ -52,7 +52,8 @@ def _interp_float(x: float, knots: tuple[float, ...], values: tuple[float, ...])
 
 
 MATH = SimpleNamespace(
-    sin=math.sin, cos=math.cos, atan2=math.atan2, clip=_clip_float, floor=math.floor,
+    sin=math.sin, cos=math.cos, sincos=lambda x: (math.sin(x), math.cos(x)),
+    atan2=math.atan2, clip=_clip_float, floor=math.floor,
     indicator=lambda cond, like: float(cond),
     interp=_interp_float,
 )
@@ -75,8 +76,17 @@ def _cos_numpy(x: np.ndarray) -> np.ndarray:
     return (1.0 - tau2) / (1.0 + tau2)
 
 
+def _sincos_numpy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # both from one tan: see _sin_numpy
+    tau = np.tan(0.5 * x)
+    tau2 = tau * tau
+    inv = 1.0 / (1.0 + tau2)
+    return (2.0 * tau) * inv, (1.0 - tau2) * inv
+
+
 NUMPY = SimpleNamespace(
-    sin=_sin_numpy, cos=_cos_numpy, atan2=np.arctan2, clip=_clip_numpy, floor=np.floor,
+    sin=_sin_numpy, cos=_cos_numpy, sincos=_sincos_numpy, atan2=np.arctan2, clip=_clip_numpy,
+    floor=np.floor,
     indicator=lambda cond, like: np.asarray(cond, dtype=np.result_type(like, np.float64)),
     interp=np.interp,  # the same values as _piecewise_linear, one call
 )
@@ -89,7 +99,8 @@ def _torch_namespace() -> SimpleNamespace:
         import torch
 
         _TORCH = SimpleNamespace(
-            sin=torch.sin, cos=torch.cos, atan2=torch.atan2, clip=torch.clamp, floor=torch.floor,
+            sin=torch.sin, cos=torch.cos, sincos=lambda x: (torch.sin(x), torch.cos(x)),
+            atan2=torch.atan2, clip=torch.clamp, floor=torch.floor,
             indicator=lambda cond, like: cond.to(like.dtype),
             interp=_piecewise_linear(torch.clamp),
         )

@@ -87,7 +87,8 @@ def step(
     """One step of the bicycle model; ``delta`` must already be clipped to ``p.max_steer``."""
     xp = namespace(y, phi, v, w, delta)
     a_vv, a_vw, b_v, a_wv, a_ww, b_w = p.lateral_map
-    y_next = y + p.dt * (p.u * xp.sin(phi) + v * xp.cos(phi))
+    sin_phi, cos_phi = xp.sincos(phi)
+    y_next = y + p.dt * (p.u * sin_phi + v * cos_phi)
     phi_next = wrap_to_pi(phi + p.dt * w)
     v_next = a_vv * v + a_vw * w + b_v * delta
     w_next = a_wv * v + a_ww * w + b_w * delta

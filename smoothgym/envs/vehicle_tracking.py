@@ -85,29 +85,48 @@ def _check_start_options(opts: dict[str, Any], batch: int | None) -> dict[str, n
 
 
 class ReferenceWindow:
-    """The reference ahead of ``n`` envs: ``values[i, j] = y_ref(t0_j + (k_j + i) dt)``.
+    """The reference ahead of ``n`` envs: offset ``i`` holds ``y_ref(t0_j + (k_j + i) dt)``.
 
-    Rows are the offsets ``i = 0..preview`` (row 0 is the current reference, rows 1.. the
-    preview), columns the envs. A step shifts the rows and evaluates the reference only at the new
-    far end, instead of ``preview + 1`` times. Shared by the single env (``n = 1``, scalar times,
-    evaluated with :mod:`math`) and the vector env (array times).
+    Offsets ``i = 0..preview`` (0 is the current reference, 1.. the preview), one column per env,
+    kept in a mirrored ring: ``2 (preview + 1)`` rows with row ``r + preview + 1`` a copy of row
+    ``r``, so that the window is always one contiguous slice. A step overwrites the offset that
+    fell behind with the new far end: the reference is evaluated once per env and step instead of
+    ``preview + 1`` times, and nothing is shifted. Shared by the single env (``n = 1``, scalar
+    times, evaluated with :mod:`math`) and the vector env (array times).
     """
 
     def __init__(self, reference: str, preview: int, n: int, dt: float) -> None:
         self.reference, self.preview, self.dt = reference, preview, dt
-        self._offsets = np.arange(preview + 1)[:, None]
-        self.values = np.zeros((preview + 1, n))
+        self._size = preview + 1
+        self._offsets = np.arange(self._size)[:, None]
+        self._ring = np.zeros((2 * self._size, n))
+        self._head = 0  # ring row of offset 0 (in 0..preview)
 
-    def fill(self, cols: Any, t0: Any) -> None:
-        """Start the window of envs ``cols`` at reference time(s) ``t0`` (step count 0)."""
+    def fill(self, t0: Any, cols: np.ndarray | None = None) -> None:
+        """Start the window of envs ``cols`` (all if None) at reference time(s) ``t0``."""
+        if cols is None:
+            cols = np.arange(self._ring.shape[1])
         times = np.asarray(t0, dtype=np.float64) + self._offsets * self.dt  # (preview + 1, m)
-        self.values[:, cols] = veh.reference_y(times, self.reference)
+        values = veh.reference_y(times, self.reference)
+        rows = (self._head + np.arange(self._size)) % self._size  # ring row of each offset
+        self._ring[rows[:, None], cols] = values
+        self._ring[rows[:, None] + self._size, cols] = values
 
     def advance(self, t_far: Any) -> None:
-        """Shift by one step; ``t_far = t0 + (k + preview) dt`` is the new far end's time."""
-        values = self.values
-        values[:-1] = values[1:]
-        values[-1] = veh.reference_y(t_far, self.reference)
+        """One step on; ``t_far = t0 + (k + preview) dt`` is the new far end's time."""
+        head = self._head
+        self._ring[head] = self._ring[head + self._size] = veh.reference_y(t_far, self.reference)
+        self._head = (head + 1) % self._size
+
+    @property
+    def current(self) -> np.ndarray:
+        """``y_ref(t)`` of every env, shape ``(n,)`` (a view)."""
+        return self._ring[self._head]
+
+    @property
+    def ahead(self) -> np.ndarray:
+        """``y_ref(t + i dt)`` for ``i = 1..preview``, shape ``(preview, n)`` (a view)."""
+        return self._ring[self._head + 1 : self._head + self._size]
 
 
 class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -230,7 +249,7 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t0, self._k = t0, 0
         self._y, self._phi = veh.ground_state(drho, dalpha, t0, self.reference)
         self._v, self._w = v, w
-        self._window.fill(slice(None), t0)
+        self._window.fill(t0)
         self._last_action = 0.0
         self._has_state = True
         return self._observe(), self._info()
@@ -251,13 +270,12 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, float(reward), terminated, False, self._info()
 
     def _observe(self) -> np.ndarray:
-        ref = self._window.values
         self._drho, self._dalpha = veh.tracking_errors(
-            self._y, self._phi, self.t, self.reference, float(ref[0, 0])
+            self._y, self._phi, self.t, self.reference, float(self._window.current[0])
         )
         obs = np.empty(N_STATE_OBS + self.preview, dtype=np.float32)
         obs[:N_STATE_OBS] = (self._drho, self._dalpha, veh.PARAMS.u, self._v, self._w)
-        np.subtract(self._y, ref[1:, 0], out=obs[N_STATE_OBS:], casting="same_kind")
+        np.subtract(self._y, self._window.ahead[:, 0], out=obs[N_STATE_OBS:], casting="same_kind")
         return obs
 
     def _info(self) -> dict[str, Any]:
@@ -339,13 +357,13 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         if "state" in opts:
             errors = np.broadcast_to(opts["state"], (self.num_envs, 4))[rows]
         self._t0[rows] = t0
-        self._window.fill(rows, t0)
+        self._window.fill(t0, rows)
         self._y[rows], self._phi[rows] = veh.ground_state(
             errors[:, 0], errors[:, 1], t0, self.reference
         )
         self._v[rows], self._w[rows] = errors[:, 2], errors[:, 3]
         self._drho[rows], self._dalpha[rows] = veh.tracking_errors(
-            self._y[rows], self._phi[rows], t0, self.reference, self._window.values[0, rows]
+            self._y[rows], self._phi[rows], t0, self.reference, self._window.current[rows]
         )
 
     def _transition(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -355,7 +373,7 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         k = self._steps + 1
         self._window.advance(self._t0 + (k + self.preview) * self.dt)
         self._drho, self._dalpha = veh.tracking_errors(
-            self._y, self._phi, self._t0 + k * self.dt, self.reference, self._window.values[0]
+            self._y, self._phi, self._t0 + k * self.dt, self.reference, self._window.current
         )
         terminated = veh.terminated(self._drho, self._dalpha)
         reward -= veh.TERMINATION_PENALTY * terminated
@@ -367,14 +385,15 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         rows[0], rows[1], rows[2], rows[3], rows[4] = (
             self._drho, self._dalpha, veh.PARAMS.u, self._v, self._w
         )
-        np.subtract(self._y, self._window.values[1:], out=rows[N_STATE_OBS:])
+        np.subtract(self._y, self._window.ahead, out=rows[N_STATE_OBS:])
         return rows.T.astype(np.float32, order="C")
 
     def _info(self) -> dict[str, Any]:
         g = veh.constraint(self._drho)
         info = {
             "t": self.t,
-            "ground_state": np.stack((self._y, self._phi, self._v, self._w), axis=1),
+            # (num_envs, 4), Fortran-ordered: stacking rows and transposing avoids a strided copy
+            "ground_state": np.stack((self._y, self._phi, self._v, self._w)).T,
             "y_ref": self._y - self._drho,
             "constraint": g,
             "cost": (g > 0.0).astype(np.float64),
