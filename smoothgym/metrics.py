@@ -183,8 +183,10 @@ def _change_fraction(
 
 def _spectrum(x: np.ndarray) -> np.ndarray:
     """rfft over time of (T, B, D) -> (B, D, K), computed on contiguous float64 rows."""
-    rows = np.ascontiguousarray(x.transpose(1, 2, 0), dtype=np.float64)
-    return np.fft.rfft(rows, axis=-1)
+    t, b, d = x.shape
+    # A 2-D transposing cast (B*D, T) is several times cheaper than the 3-D transpose(1, 2, 0).
+    rows = np.ascontiguousarray(x.reshape(t, b * d).T, dtype=np.float64)
+    return np.fft.rfft(rows, axis=-1).reshape(b, d, -1)
 
 
 def _sm_core(x: np.ndarray) -> np.ndarray:
