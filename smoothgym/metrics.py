@@ -17,6 +17,13 @@ constant sequence for the energy fraction) scores ``0.0``: there was no observab
 It never returns NaN. An empty sequence (``T = 0``) is an error.
 
 See ``docs/metrics.md`` for the formulas, the variants chosen and a worked example.
+
+Example:
+    >>> from smoothgym import metrics
+    >>> metrics.fluctuation_ratio([1.0, 0.5, 0.5, -1.0])  # (0.5 + 0 + 1.5) / 3
+    0.6666666666666666
+    >>> float(metrics.total_variation([[0.0, 0.0], [3.0, 4.0]]))  # |3| + |4|
+    7.0
 """
 
 from __future__ import annotations

@@ -44,6 +44,19 @@ class ActionBounds(gym.Wrapper[ObsType, np.ndarray, ObsType, np.ndarray], Record
 
     ``info["action_saturated"]`` (bool, this step) and ``info["saturated_steps"]`` (int, this
     episode so far) report saturation. The action space is ``Box(-1, 1, shape, dtype)``.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> import smoothgym
+        >>> from smoothgym.wrappers import ActionBounds
+        >>> env = ActionBounds(gym.make("SmoothGym/DoubleIntegrator-v0"))  # env force in [-5, 5]
+        >>> env.action_space
+        Box(-1.0, 1.0, (1,), float32)
+        >>> _ = env.reset(seed=0)
+        >>> *_, info = env.step(np.array([1.5], np.float32))  # clipped to 1, i.e. a force of 5
+        >>> info["action_saturated"], info["saturated_steps"]
+        (True, 1)
     """
 
     def __init__(

@@ -48,6 +48,19 @@ class RecordActionFluctuation(
     scored are the ones this wrapper receives: put it outside ActionBounds to score the agent's
     [-1, 1] actions, inside to score the env's.
 
+    Example:
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> import smoothgym
+        >>> from smoothgym.wrappers import RecordActionFluctuation
+        >>> env = gym.make("SmoothGym/DoubleIntegrator-v0", max_episode_steps=4)
+        >>> env = RecordActionFluctuation(env)
+        >>> _ = env.reset(seed=0)
+        >>> for a in (1.0, 0.5, 0.5, -1.0):
+        ...     obs, reward, terminated, truncated, info = env.step(np.array([a], np.float32))
+        >>> truncated, info["smoothness"]["fluctuation"], info["smoothness"]["l"]
+        (True, 0.6666666666666666, 4)
+
     Args:
         env: the environment (Box or Discrete action space).
         dt: sampling period in seconds; default ``env.unwrapped.dt``. Only "hf" needs it (its

@@ -37,6 +37,19 @@ class ObservationNoise(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordCo
     ``np_random`` (seeded from the same ``s``; for Shimmy's envs a legacy RandomState).
     ``reset()`` without a seed continues the stream.
 
+    Example:
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> import smoothgym
+        >>> from smoothgym.wrappers import ObservationNoise
+        >>> env = ObservationNoise(gym.make("SmoothGym/DoubleIntegrator-v0"), sigma=0.2)
+        >>> obs, info = env.reset(seed=0)
+        >>> bool(np.all(np.abs(obs - info["clean_obs"]) <= 0.2)), obs.dtype
+        (True, dtype('float32'))
+        >>> again, _ = env.reset(seed=0)  # same seed, same noise
+        >>> bool(np.array_equal(obs, again))
+        True
+
     Args:
         env: an env with a floating-point Box observation space (flatten a Dict first with
             ``gymnasium.wrappers.FlattenObservation``).
