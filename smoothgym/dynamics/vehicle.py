@@ -85,7 +85,7 @@ def step(
     y: Any, phi: Any, v: Any, w: Any, delta: Any, p: VehicleParams = PARAMS
 ) -> tuple[Any, Any, Any, Any]:
     """One step of the bicycle model; ``delta`` must already be clipped to ``p.max_steer``."""
-    xp = namespace(y, phi, v, w, delta)
+    xp = namespace(phi)  # the only operand passed to a function; the rest is arithmetic
     a_vv, a_vw, b_v, a_wv, a_ww, b_w = p.lateral_map
     sin_phi, cos_phi = xp.sincos(phi)
     y_next = y + p.dt * (p.u * sin_phi + v * cos_phi)

@@ -275,7 +275,7 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         obs = np.empty(N_STATE_OBS + self.preview, dtype=np.float32)
         obs[:N_STATE_OBS] = (self._drho, self._dalpha, veh.PARAMS.u, self._v, self._w)
-        np.subtract(self._y, self._window.ahead[:, 0], out=obs[N_STATE_OBS:], casting="same_kind")
+        obs[N_STATE_OBS:] = self._y - self._window.ahead[:, 0]
         return obs
 
     def _info(self) -> dict[str, Any]:
