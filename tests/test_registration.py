@@ -13,6 +13,12 @@ CONTROL_IDS = {"SmoothGym/DoubleIntegrator-v0", "SmoothGym/VehicleSine-v0",
                "SmoothGym/VehicleDoubleLine-v0"}
 
 
+def fresh_python(code: str) -> str:
+    """Run ``code`` in a new interpreter (nothing imported yet); its stripped stdout."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
 def test_import_registers_the_control_envs() -> None:
     assert set(smoothgym.registered_ids()) >= CONTROL_IDS
     for env_id in CONTROL_IDS:
@@ -33,8 +39,7 @@ def test_module_qualified_id_imports_the_package() -> None:
         "env = gym.make('smoothgym:SmoothGym/VehicleSine-v0')\n"
         "print(env.observation_space.shape)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "(15,)"
+    assert fresh_python(code) == "(15,)"
 
 
 def test_import_does_not_pull_heavy_dependencies() -> None:
@@ -44,8 +49,7 @@ def test_import_does_not_pull_heavy_dependencies() -> None:
         "heavy = [m for m in ('torch', 'shimmy', 'dm_control', 'mujoco') if m in sys.modules]\n"
         "print(heavy)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
+    assert fresh_python(code) == "[]"
 
 
 def test_cli_list_prints_ids_and_spaces() -> None:
