@@ -222,7 +222,9 @@ class PLMLP:
                 s = d @ (s.unsqueeze(-1) * m)
             else:
                 k_, d_ = s.shape
-                t = (s.t().unsqueeze(-1) * m.unsqueeze(1)).reshape(d_, k_ * m.shape[1])
+                # s.t() made contiguous first (k * d values): the broadcast product is then
+                # laid out contiguously (output-first) and the reshape is a view, not a copy.
+                t = (s.t().contiguous().unsqueeze(-1) * m.unsqueeze(1)).reshape(d_, k_ * m.shape[1])
                 s = (d @ t).view(-1, k_, m.shape[1])
             start = 1
         for j in range(start, stop):
@@ -255,6 +257,8 @@ class PLMLP:
                 return torch.linalg.vector_norm(s, dim=-1, keepdim=True)
             if layout == "single":
                 return matrix_norm(s, norm).reshape(1, 1)
+            if norm == "fro":  # one 2-D reduction straight to (B, 1)
+                return torch.linalg.vector_norm(s.flatten(1), dim=1, keepdim=True)
             return matrix_norm(s, norm).unsqueeze(-1)
         m = self._far_weight(plan)
         gram = m @ m.t()  # (d, d), batch-free
