@@ -45,55 +45,29 @@ def feedback_policy(env_id: str) -> Policy:
     return lambda obs: np.clip(-0.3 * obs[..., 0:1] - 0.8 * obs[..., 1:2], -0.4, 0.4)
 
 
-def single_timer(env_id: str, steps: int, regime: str) -> Callable[[], float]:
-    """A function that runs ``steps`` steps and returns the seconds per step."""
-    env = gym.make(env_id)
+def timer(env_id: str, steps: int, regime: str, num_envs: int | None = None) -> Callable[[], float]:
+    """A function that runs ``steps`` steps of the single env (``num_envs=None``) or of the
+    native vector env and returns the seconds per ``step()``, episode resets included (the single
+    env's ``reset`` calls, the vector env's autoresets); policies run outside the clock."""
+    if num_envs is None:
+        env = gym.make(env_id)
+    else:
+        env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
     space = env.action_space
     rng = np.random.default_rng(0)
     actions = rng.uniform(space.low, space.high, size=(steps, *space.shape)).astype(space.dtype)
     policy = feedback_policy(env_id)
     clock = time.perf_counter
 
-    def run_random() -> float:
-        env.reset(seed=0)
-        t0 = clock()
-        for a in actions:
-            _, _, terminated, truncated, _ = env.step(a)
-            if terminated or truncated:
-                env.reset()
-        return (clock() - t0) / steps
-
-    def run_feedback() -> float:
-        obs, _ = env.reset(seed=0)
-        elapsed = 0.0
-        for _ in range(steps):
-            a = policy(obs).astype(space.dtype)
-            t0 = clock()
-            obs, _, terminated, truncated, _ = env.step(a)
-            if terminated or truncated:
-                obs, _ = env.reset()
-            elapsed += clock() - t0
-        return elapsed / steps
-
-    return run_random if regime == "random" else run_feedback
-
-
-def vector_timer(env_id: str, num_envs: int, steps: int, regime: str) -> Callable[[], float]:
-    """Seconds per batched ``step()`` of the native vector env (autoresets included)."""
-    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
-    space = envs.action_space
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(space.low, space.high, size=(steps, *space.shape)).astype(space.dtype)
-    policy = feedback_policy(env_id)
-    clock = time.perf_counter
-
     def run() -> float:
-        obs, _ = envs.reset(seed=0)
+        obs, _ = env.reset(seed=0)
         elapsed = 0.0
         for k in range(steps):
             a = actions[k] if regime == "random" else policy(obs).astype(space.dtype)
             t0 = clock()
-            obs, *_ = envs.step(a)
+            obs, _, terminated, truncated, _ = env.step(a)
+            if num_envs is None and (terminated or truncated):
+                obs, _ = env.reset()
             elapsed += clock() - t0
         return elapsed / steps
 
@@ -124,11 +98,11 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     for regime in ("random", "feedback"):
-        pendulum = single_timer("Pendulum-v1", args.steps, regime)
+        pendulum = timer("Pendulum-v1", args.steps, regime)
         for env_id in ENV_IDS:
             base, single, vector = interleaved_min(
-                [pendulum, single_timer(env_id, args.steps, regime),
-                 vector_timer(env_id, args.num_envs, args.vector_steps, regime)],
+                [pendulum, timer(env_id, args.steps, regime),
+                 timer(env_id, args.vector_steps, regime, num_envs=args.num_envs)],
                 args.repeats,
             )
             speedup = (args.num_envs / vector) / (1.0 / single)

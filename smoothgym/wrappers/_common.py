@@ -172,6 +172,17 @@ class ScoreQueues:
         return self.score_queues["fluctuation"]
 
 
+def _encode(
+    block: np.ndarray, n_discrete: int | None, first_action: int
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Time-major actions ``(T, n, *shape)`` as ``(x (T, n, D), codes)`` for ragged_scores:
+    Box actions flattened (a view), Discrete ones one-hot encoded with their raw codes."""
+    t, n = block.shape[:2]
+    if n_discrete is None:
+        return block.reshape(t, n, -1), None
+    return np.eye(n_discrete)[block - first_action], block.reshape(t, n, 1)
+
+
 def score_column(
     block: np.ndarray,
     *,
@@ -189,12 +200,8 @@ def score_column(
     """
     if window is not None:
         block = block[:window]
-    t, n = block.shape[:2]
-    if n_discrete is None:
-        return ragged_scores(block.reshape(t, n, -1), dt, hf_cutoff=hf_cutoff, which=scores)
-    onehot = np.eye(n_discrete)[block - first_action]  # (T, n, K)
-    codes = block.reshape(t, n, 1)
-    return ragged_scores(onehot, dt, codes=codes, hf_cutoff=hf_cutoff, which=scores)
+    x, codes = _encode(block, n_discrete, first_action)
+    return ragged_scores(x, dt, codes=codes, hf_cutoff=hf_cutoff, which=scores)
 
 
 def score_block(
@@ -228,13 +235,7 @@ def score_block(
         same_start = bool((st == first).all())
         rows = slice(first, first + int(sc[0])) if same_start else slice(first, end + 1)
         block = buffer[rows, c0:c1] if every_column else buffer[rows, envs[c0:c1]]
-        t, n = block.shape[:2]
-        if n_discrete is None:
-            codes = None
-            x = block.reshape(t, n, -1)  # time-major view, no copy
-        else:
-            codes = block.reshape(t, n, 1)
-            x = np.eye(n_discrete)[block - first_action]  # one-hot (T, n, K)
+        x, codes = _encode(block, n_discrete, first_action)
         offset, lengths = (None, None) if same_start else (st - first, sc)
         part = ragged_scores(x, dt, offset, lengths, codes=codes, hf_cutoff=hf_cutoff, which=scores)
         for key, value in part.items():
