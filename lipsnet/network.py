@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from . import fused
 from .activations import ActivationFactory, make_activation, piecewise_linear_kind
 from .jacobian import PLMLP, func_jacobian, matrix_norm
 from .penalty import inject_penalty_grad
@@ -120,6 +121,12 @@ class LipsNet(nn.Module):
             False, add ``net.penalty_loss(x)`` to your loss yourself.
         jacobian: "auto" (analytic when possible), "analytic" (error if impossible) or "func"
             (always torch.func, the official approach; mainly for testing and comparison).
+        fused_backward: with grad enabled, compute the output and its backward as one autograd
+            node with a hand-written backward (``lipsnet.fused``; the same products, a faster
+            training step) whenever it applies: analytic Jacobian, ``norm="fro"``, ReLU /
+            LeakyReLU / Hardtanh activations, an input that does not require grad. False
+            always differentiates through the analytic forward with autograd (needed for
+            double backward, e.g. gradients of gradients with respect to the weights).
     """
 
     def __init__(
@@ -141,6 +148,7 @@ class LipsNet(nn.Module):
         action_high: float | Sequence[float] | Tensor | None = None,
         auto_penalty: bool = True,
         jacobian: str = "auto",
+        fused_backward: bool = True,
     ) -> None:
         super().__init__()
         self.in_features = _check_positive_int("in_features", in_features)
@@ -196,6 +204,11 @@ class LipsNet(nn.Module):
             self.k_net = None
             self._k_layers = None
             self.k_raw = nn.Parameter(torch.tensor([_inverse_softplus(self.k_init)]))
+
+        self.fused_backward = bool(fused_backward)
+        self._fusable = fused.supports(self._analytic)
+        # How the fused node computes K (None: K's activations are differentiated by autograd).
+        self._kplan: fused.KPlan = fused.k_plan(self.k_net)
 
         self.squash = bool(squash)
         if (action_low is None) != (action_high is None):
@@ -263,6 +276,16 @@ class LipsNet(nn.Module):
             raise ValueError("x contains NaN or inf (checked in training mode)")
         return x, unbatched
 
+    def _k_tensors(self) -> list[Tensor]:
+        """K's parameters as the fused node takes them: (weight, bias) per Linear, or [k_raw]."""
+        if self._k_layers is None:
+            return [self._parameters["k_raw"]]  # type: ignore[list-item]
+        out: list[Tensor] = []
+        for lin, _ in self._k_layers:
+            p = lin._parameters
+            out += [p["weight"], p["bias"]]  # type: ignore[list-item]
+        return out
+
     def _k(self, x: Tensor) -> Tensor:
         """K(x) for a (B, in) batch: shape (B, 1) for LipsNet-L, (1,) for LipsNet-G."""
         if self._k_layers is None:
@@ -313,18 +336,35 @@ class LipsNet(nn.Module):
         return jac.squeeze(0) if unbatched else jac
 
     # ------------------------------------------------------------------ forward
+    def _fused_ok(self, x: Tensor) -> bool:
+        """Whether the one-node fused path (``lipsnet.fused``) computes this call."""
+        return (
+            self.fused_backward
+            and self._fusable
+            and self.norm == "fro"
+            and not x.requires_grad
+            and not _functorch_active()
+            and fused.applies(self._analytic, x.shape[0])  # type: ignore[arg-type]
+        )
+
+    def _squash(self, out: Tensor) -> Tensor:
+        if self.squash:
+            out = torch.tanh(out)
+            if self.action_scale is not None:
+                out = torch.addcmul(self.action_bias, out, self.action_scale)
+        return out
+
     def _head(self, x: Tensor, k: Tensor, inject: bool = False) -> Tensor:
         """K f(x) / (||J_f(x)|| + eps), then tanh / scaling; ``inject`` adds the penalty grad."""
         if torch.is_grad_enabled():
+            if self._fused_ok(x):
+                assert self._analytic is not None
+                coef = 2.0 * self.penalty / k.numel() if inject else 0.0
+                return self._squash(fused.mgn(self._analytic, x, self.eps, coef, k=k))
             if inject:
                 k = inject_penalty_grad(k, self.penalty)
             y, n = self._f_and_norm(x)
-            out = y * (k / (n + self.eps))
-            if self.squash:
-                out = torch.tanh(out)
-                if self.action_scale is not None:
-                    out = torch.addcmul(self.action_bias, out, self.action_scale)
-            return out
+            return self._squash(y * (k / (n + self.eps)))
         # No graph: the same arithmetic in place, on tensors created in this call only.
         y, n = self._f_and_norm(x)
         out = y.mul_(k).div_(n.add_(self.eps))
@@ -334,6 +374,16 @@ class LipsNet(nn.Module):
                 out = out.mul_(self.action_scale).add_(self.action_bias)
         return out
 
+    def _inject(self, k_requires_grad: bool) -> bool:
+        """Whether this call adds the penalty gradient (train mode, grad on, K trainable)."""
+        return (
+            self.auto_penalty
+            and self.training
+            and self.penalty > 0
+            and k_requires_grad
+            and torch.is_grad_enabled()
+        )
+
     def forward(self, x: Tensor) -> Tensor:
         """The action f_MGN(x) (squashed/scaled if configured): (B, out), or (out,) unbatched.
 
@@ -341,15 +391,20 @@ class LipsNet(nn.Module):
         using this output also adds grad of ``penalty * mean(K(x)^2)`` to K's parameters.
         """
         xb, unbatched = self._prepare(x)
-        k = self._k(xb)
-        inject = (
-            self.auto_penalty
-            and self.training
-            and self.penalty > 0
-            and k.requires_grad
-            and torch.is_grad_enabled()
-        )
-        out = self._head(xb, k, inject)
+        if self._kplan is not None and torch.is_grad_enabled() and self._fused_ok(xb):
+            # K(x), f(x), ||J_f(x)|| and the output in one autograd node.
+            assert self._analytic is not None
+            k_params = self._k_tensors()
+            inject = self._inject(any(p.requires_grad for p in k_params))
+            numel_k = xb.shape[0] if self._k_layers is not None else 1
+            coef = 2.0 * self.penalty / numel_k if inject else 0.0
+            out = fused.mgn(
+                self._analytic, xb, self.eps, coef, k_params=k_params, kplan=self._kplan
+            )
+            out = self._squash(out)
+        else:
+            k = self._k(xb)
+            out = self._head(xb, k, self._inject(k.requires_grad))
         return out.squeeze(0) if unbatched else out
 
     def forward_fixed_k(self, x: Tensor, k: Tensor | float) -> Tensor:

@@ -12,11 +12,17 @@ from lipsnet import LipsNet
 
 PENALTY = 0.05  # large enough that a missing or doubled penalty gradient is obvious
 
+# Every test runs on both training paths: the fused node (the default at these sizes) and
+# autograd through the analytic Jacobian with the tensor hook.
+pytestmark = pytest.mark.parametrize("fused", [True, False], ids=["fused", "autograd"])
 
-def make_pair(local: bool) -> tuple[LipsNet, LipsNet, nn.Module]:
+
+def make_pair(local: bool, fused: bool) -> tuple[LipsNet, LipsNet, nn.Module]:
     """A net with automatic injection, an identical one without, and a fixed critic."""
     torch.manual_seed(0)
-    auto = LipsNet(6, 2, local=local, penalty=PENALTY, k_init=2.0).double()
+    auto = LipsNet(
+        6, 2, local=local, penalty=PENALTY, k_init=2.0, fused_backward=fused
+    ).double()
     manual = copy.deepcopy(auto)
     manual.auto_penalty = False
     critic = nn.Sequential(nn.Linear(8, 16), nn.Tanh(), nn.Linear(16, 1)).double()
@@ -49,9 +55,9 @@ def assert_same(got: dict, want: dict) -> None:
 
 
 @pytest.mark.parametrize("local", [True, False])
-def test_forward_then_zero_grad_then_backward(local: bool) -> None:
+def test_forward_then_zero_grad_then_backward(local: bool, fused: bool) -> None:
     """CleanRL / SB3 order: the actor's forward happens before optimizer.zero_grad()."""
-    auto, manual, critic = make_pair(local)
+    auto, manual, critic = make_pair(local, fused)
     x = torch.randn(32, 6, dtype=torch.float64)
     opt = torch.optim.SGD(auto.parameters(), lr=0.0)
     for p in auto.parameters():  # stale gradients that zero_grad must clear
@@ -63,8 +69,8 @@ def test_forward_then_zero_grad_then_backward(local: bool) -> None:
 
 
 @pytest.mark.parametrize("local", [True, False])
-def test_zero_grad_then_forward_then_backward(local: bool) -> None:
-    auto, manual, critic = make_pair(local)
+def test_zero_grad_then_forward_then_backward(local: bool, fused: bool) -> None:
+    auto, manual, critic = make_pair(local, fused)
     x = torch.randn(32, 6, dtype=torch.float64)
     opt = torch.optim.SGD(auto.parameters(), lr=0.0)
     opt.zero_grad()
@@ -72,9 +78,9 @@ def test_zero_grad_then_forward_then_backward(local: bool) -> None:
     assert_same(grads(auto), expected_grads(manual, critic, x))
 
 
-def test_penalty_really_changes_k_gradient() -> None:
+def test_penalty_really_changes_k_gradient(fused: bool) -> None:
     """Guard against a vacuous equality: the penalty part of K's gradient is not zero."""
-    auto, manual, critic = make_pair(True)
+    auto, manual, critic = make_pair(True, fused)
     x = torch.randn(32, 6, dtype=torch.float64)
     manual.zero_grad()
     actor_loss(critic, x, manual(x)).backward()
@@ -86,8 +92,8 @@ def test_penalty_really_changes_k_gradient() -> None:
     torch.testing.assert_close(with_pen["f.0.weight"], without["f.0.weight"])
 
 
-def test_output_used_twice_counts_penalty_once() -> None:
-    auto, manual, critic = make_pair(True)
+def test_output_used_twice_counts_penalty_once(fused: bool) -> None:
+    auto, manual, critic = make_pair(True, fused)
     x = torch.randn(16, 6, dtype=torch.float64)
     a = auto(x)
     (actor_loss(critic, x, a) + 0.1 * a.square().mean()).backward()
@@ -98,9 +104,9 @@ def test_output_used_twice_counts_penalty_once() -> None:
     assert_same(grads(auto), grads(manual))
 
 
-def test_two_backward_passes_add_penalty_twice() -> None:
+def test_two_backward_passes_add_penalty_twice(fused: bool) -> None:
     """Two backward passes through one output act like two losses each carrying the term."""
-    auto, manual, critic = make_pair(True)
+    auto, manual, critic = make_pair(True, fused)
     x = torch.randn(16, 6, dtype=torch.float64)
     a = auto(x)
     loss = actor_loss(critic, x, a)
@@ -109,8 +115,8 @@ def test_two_backward_passes_add_penalty_twice() -> None:
     assert_same(grads(auto), expected_grads(manual, critic, x, times=2))
 
 
-def test_autograd_grad_gets_the_penalty() -> None:
-    auto, manual, critic = make_pair(True)
+def test_autograd_grad_gets_the_penalty(fused: bool) -> None:
+    auto, manual, critic = make_pair(True, fused)
     x = torch.randn(16, 6, dtype=torch.float64)
     params = list(auto.parameters())
     got = torch.autograd.grad(actor_loss(critic, x, auto(x)), params)
@@ -120,9 +126,9 @@ def test_autograd_grad_gets_the_penalty() -> None:
 
 
 @pytest.mark.parametrize("mode", ["eval", "no_auto", "zero_penalty"])
-def test_no_injection(mode: str) -> None:
+def test_no_injection(mode: str, fused: bool) -> None:
     """Eval mode, auto_penalty=False and penalty=0 give the plain loss gradient."""
-    auto, manual, critic = make_pair(True)
+    auto, manual, critic = make_pair(True, fused)
     if mode == "eval":
         auto.eval()
     elif mode == "no_auto":
@@ -136,8 +142,8 @@ def test_no_injection(mode: str) -> None:
     assert_same(grads(auto), grads(manual))
 
 
-def test_no_grad_forward_leaves_no_trace() -> None:
-    auto, _, critic = make_pair(True)
+def test_no_grad_forward_leaves_no_trace(fused: bool) -> None:
+    auto, _, critic = make_pair(True, fused)
     x = torch.randn(4, 6, dtype=torch.float64)
     with torch.no_grad():
         a = auto(x)
@@ -145,20 +151,20 @@ def test_no_grad_forward_leaves_no_trace() -> None:
     assert all(p.grad is None for p in auto.parameters())
 
 
-def test_penalty_loss_tensor() -> None:
-    auto, manual, _ = make_pair(True)
+def test_penalty_loss_tensor(fused: bool) -> None:
+    auto, manual, _ = make_pair(True, fused)
     x = torch.randn(16, 6, dtype=torch.float64)
     pen = manual.penalty_loss(x)
     k = manual.lipschitz(x)
     torch.testing.assert_close(pen, PENALTY * (k**2).mean())
     assert pen.requires_grad
-    g = make_pair(False)[1]
+    g = make_pair(False, fused)[1]
     torch.testing.assert_close(g.penalty_loss(x), torch.tensor(PENALTY * 4.0, dtype=x.dtype))
 
 
-def test_deepcopy_after_forward_for_target_networks() -> None:
+def test_deepcopy_after_forward_for_target_networks(fused: bool) -> None:
     """TD3 copies the actor for its target; a training forward must not break deepcopy."""
-    auto, _, critic = make_pair(True)
+    auto, _, critic = make_pair(True, fused)
     x = torch.randn(4, 6, dtype=torch.float64)
     a = auto(x)
     target = copy.deepcopy(auto)

@@ -1,0 +1,218 @@
+"""The fused training node (lipsnet.fused) against autograd through the same forward.
+
+Every comparison builds two nets with identical weights, one with ``fused_backward=True`` (the
+default) and one with ``fused_backward=False``, and checks in float64 that the outputs and all
+parameter gradients agree; a guard checks that the fused node really computed the first one,
+so no test compares autograd with itself.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from torch import nn
+
+from lipsnet import LipsNet
+from lipsnet.fused import applies
+
+F_ACTS = {
+    "relu": nn.ReLU,
+    "leaky": functools.partial(nn.LeakyReLU, 0.1),
+    "hardtanh": nn.Hardtanh,
+    "relu6": nn.ReLU6,
+}
+K_ACTS = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "sigmoid": nn.Sigmoid,
+    "leaky": functools.partial(nn.LeakyReLU, 0.2),
+    "identity": nn.Identity,
+    "elu": nn.ELU,  # not differentiated in the node: K(x) comes from autograd
+}
+
+
+def is_fused(out: torch.Tensor) -> bool:
+    return type(out.grad_fn).__name__ == "_MGNBackward" or (
+        # squash / bounds add tanh (and addcmul) after the node
+        out.grad_fn is not None
+        and any(
+            type(f).__name__ == "_MGNBackward"
+            for f, _ in _walk(out.grad_fn, depth=3)
+        )
+    )
+
+
+def _walk(fn, depth: int):
+    if fn is None or depth == 0:
+        return
+    for nxt, i in fn.next_functions:
+        if nxt is not None:
+            yield nxt, i
+            yield from _walk(nxt, depth - 1)
+
+
+def pair(n_in: int, n_out: int, **kw) -> tuple[LipsNet, LipsNet]:
+    torch.manual_seed(0)
+    fused = LipsNet(n_in, n_out, **kw).double()
+    ref = copy.deepcopy(fused)
+    ref.fused_backward = False
+    return fused, ref
+
+
+def check_same_gradients(
+    fused: LipsNet, ref: LipsNet, x: torch.Tensor, expect_fused: bool | None = True
+) -> None:
+    """``expect_fused`` None: whatever the plan says (random shapes)."""
+    w = torch.randn(x.shape[0], fused.out_features, dtype=x.dtype)
+    out_f, out_r = fused(x), ref(x)
+    if expect_fused is None:
+        expect_fused = applies(fused._analytic, x.shape[0])
+    assert is_fused(out_f) == expect_fused
+    assert not is_fused(out_r)
+    torch.testing.assert_close(out_f, out_r, rtol=1e-12, atol=1e-12)
+    (out_f * w).sum().backward()
+    (out_r * w).sum().backward()
+    named_r = dict(ref.named_parameters())
+    for name, p in fused.named_parameters():
+        q = named_r[name]
+        assert (p.grad is None) == (q.grad is None), name
+        if p.grad is not None:
+            torch.testing.assert_close(p.grad, q.grad, rtol=1e-10, atol=1e-12, msg=name)
+
+
+@pytest.mark.parametrize("local", [True, False], ids=["L", "G"])
+@pytest.mark.parametrize("act", list(F_ACTS))
+@pytest.mark.parametrize(
+    "n_in,n_out,hidden", [(24, 6, (64, 64)), (5, 3, (16,)), (9, 4, (8, 12, 6)), (2, 2, (4, 4))]
+)
+def test_gradients_equal_autograd(local, act, n_in, n_out, hidden) -> None:
+    fused, ref = pair(
+        n_in, n_out, local=local, hidden_sizes=hidden, activation=F_ACTS[act], penalty=0.1
+    )
+    x = torch.randn(9, n_in, dtype=torch.float64)
+    check_same_gradients(fused, ref, x)
+
+
+@pytest.mark.parametrize("k_act", list(K_ACTS))
+@pytest.mark.parametrize("k_hidden", [(32,), (), (8, 5)])
+def test_k_network_gradients_equal_autograd(k_act, k_hidden) -> None:
+    fused, ref = pair(
+        6, 3, k_activation=K_ACTS[k_act], k_hidden_sizes=k_hidden, penalty=0.3, k_init=0.5
+    )
+    check_same_gradients(fused, ref, torch.randn(5, 6, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("bounds", [False, True])
+def test_squash_and_bounds(bounds: bool) -> None:
+    kw = {"action_low": [-2.0, 0.0, 1.0], "action_high": [2.0, 1.0, 5.0]} if bounds else {}
+    fused, ref = pair(8, 3, squash=True, **kw)
+    check_same_gradients(fused, ref, torch.randn(11, 8, dtype=torch.float64))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    n_in=st.integers(2, 12),
+    n_out=st.integers(2, 6),
+    hidden=st.lists(st.integers(1, 10), min_size=1, max_size=3),
+    batch=st.integers(2, 17),
+    local=st.booleans(),
+    penalty=st.sampled_from([0.0, 1e-3, 0.5]),
+    seed=st.integers(0, 2**16),
+)
+def test_random_shapes(n_in, n_out, hidden, batch, local, penalty, seed) -> None:
+    fused, ref = pair(n_in, n_out, local=local, hidden_sizes=hidden, penalty=penalty)
+    torch.manual_seed(seed)
+    x = torch.randn(batch, n_in, dtype=torch.float64) * 3
+    check_same_gradients(fused, ref, x, expect_fused=None)
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["batch of one", "one output", "spectral norm", "input requires grad", "out > in", "prelu",
+     "switched off"],
+)
+def test_autograd_path_where_the_node_does_not_apply(case: str) -> None:
+    kw: dict = {}
+    n_in, n_out, batch = 6, 3, 5
+    if case == "batch of one":
+        batch = 1
+    elif case == "one output":
+        n_out = 1
+    elif case == "spectral norm":
+        kw["norm"] = "spectral"
+    elif case == "out > in":
+        n_in, n_out = 3, 6
+    elif case == "prelu":
+        kw["activation"] = nn.PReLU
+    elif case == "switched off":
+        kw["fused_backward"] = False
+    fused, ref = pair(n_in, n_out, **kw)
+    x = torch.randn(batch, n_in, dtype=torch.float64)
+    if case == "input requires grad":
+        x.requires_grad_(True)
+    check_same_gradients(fused, ref, x, expect_fused=False)
+
+
+def test_input_gradient_through_the_autograd_path() -> None:
+    """An input that requires grad (e.g. an audit of d action / d state) gets exact gradients."""
+    fused, _ = pair(6, 3)
+    fused.eval()  # (in train mode the penalty's gradient would reach x through K(x) as well)
+    x = torch.randn(4, 6, dtype=torch.float64, requires_grad=True)
+    gx = torch.autograd.grad(fused(x).sum(), x)[0]
+    want = torch.func.vmap(torch.func.jacrev(lambda v: fused(v.unsqueeze(0)).squeeze(0)))(
+        x.detach()
+    ).sum(1)
+    torch.testing.assert_close(gx, want, rtol=1e-10, atol=1e-12)
+
+
+def test_double_backward_is_refused_with_the_way_out() -> None:
+    fused, ref = pair(6, 3)
+    x = torch.randn(4, 6, dtype=torch.float64)
+    with pytest.raises(RuntimeError, match="fused_backward=False"):
+        torch.autograd.grad(fused(x).square().sum(), list(fused.f.parameters()), create_graph=True)
+    # the autograd path supports it
+    grads = torch.autograd.grad(
+        ref(x).square().sum(), list(ref.f.parameters()), create_graph=True
+    )
+    sum(g.square().sum() for g in grads).backward()
+    assert ref.f[0].weight.grad is not None
+
+
+def test_weights_changed_between_forward_and_backward_are_caught() -> None:
+    fused, _ = pair(6, 3)
+    out = fused(torch.randn(4, 6, dtype=torch.float64))
+    with torch.no_grad():
+        fused.f[0].weight.add_(1.0)
+    with pytest.raises(RuntimeError, match="modified by an inplace operation"):
+        out.sum().backward()
+
+
+def test_eval_mode_with_grad_has_no_penalty_and_matches() -> None:
+    fused, ref = pair(6, 3, penalty=0.5)
+    fused.eval()
+    ref.eval()
+    check_same_gradients(fused, ref, torch.randn(7, 6, dtype=torch.float64))
+
+
+def test_frozen_k_still_trains_f() -> None:
+    fused, ref = pair(6, 3, penalty=0.5)
+    for net in (fused, ref):
+        for p in net.k_parameters():
+            p.requires_grad_(False)
+    check_same_gradients(fused, ref, torch.randn(7, 6, dtype=torch.float64))
+    assert all(p.grad is None for p in fused.k_parameters())
+
+
+def test_replaced_parameter_is_used() -> None:
+    """The node reads the current parameters, so a replaced Parameter is never stale."""
+    fused, ref = pair(6, 3)
+    new = nn.Parameter(torch.randn_like(fused.f[0].weight))
+    fused.f[0].weight = new
+    ref.f[0].weight = nn.Parameter(new.detach().clone())
+    check_same_gradients(fused, ref, torch.randn(5, 6, dtype=torch.float64))
+    assert new.grad is not None
