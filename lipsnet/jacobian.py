@@ -371,8 +371,9 @@ class PLMLP:
 
     @staticmethod
     def _acc_mm(gw: list[Tensor | None], i: int, a: Tensor, b: Tensor) -> None:
-        """gw[i] += a @ b as one (add)mm."""
-        gw[i] = torch.mm(a, b) if gw[i] is None else torch.addmm(gw[i], a, b)
+        """gw[i] += a @ b as one (add)mm, in place (the slots hold tensors made here)."""
+        g = gw[i]
+        gw[i] = torch.mm(a, b) if g is None else g.addmm_(a, b)
 
     def _far_weight(self, plan: _Plan) -> Tensor:
         return self.linears[0].weight if plan.output_first else self.linears[-1].weight.t()

@@ -79,10 +79,12 @@ def build_mlp(
     return nn.Sequential(*layers)
 
 
+_FUNCTORCH_PROBE = getattr(torch._C, "_are_functorch_transforms_active", None)
+
+
 def _functorch_active() -> bool:
     """True inside torch.func transforms (vmap, jacrev, ...)."""
-    probe = getattr(torch._C, "_are_functorch_transforms_active", None)
-    return bool(probe()) if probe is not None else False
+    return bool(_FUNCTORCH_PROBE()) if _FUNCTORCH_PROBE is not None else False
 
 
 def _fast_act(m: nn.Module) -> Any:
