@@ -15,11 +15,16 @@ Baselines, written here:
 Printed ratios: "infer x MLP" = LipsNet-L inference time / MLP inference time (target <= 3 at
 batch 1); "train speed-up" = RefMGN training step time / LipsNet-L training step time (forward
 + backward; target >= 3 for inputs up to 24 and >= 1.5 at 376/17, batch 100).
+
+A second table compares LipsNet-L's two training paths in the same run: the default (the fused
+one-node step of ``lipsnet.fused`` where it applies, see docs/lipsnet.md) against
+``fused_backward=False`` (autograd through the same analytic forward).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import sys
 import time
@@ -153,6 +158,24 @@ def main() -> None:
                 f" | {us['ref', 'infer']:.1f} | {t['ours', 'infer'] / t['mlp', 'infer']:.2f} | "
                 f"{us['mlp', 'train']:.1f} | {us['ours', 'train']:.1f} | {us['ref', 'train']:.1f}"
                 f" | {t['ref', 'train'] / t['ours', 'train']:.2f} |",
+                flush=True,
+            )
+    print()
+    print("LipsNet-L training step: default (fused node where it applies) vs fused_backward=False")
+    print("| in/out | batch | path taken | default train | autograd train | autograd / default |")
+    print("|" + "---|" * 6)
+    for n_in, n_out in SIZES:
+        ours = LipsNet(n_in, n_out, local=True)
+        plain_ag = copy.deepcopy(ours)
+        plain_ag.fused_backward = False
+        for batch in batches:
+            x = torch.randn(batch, n_in)
+            ours.train()
+            path = "fused" if type(ours(x).grad_fn).__name__ == "_MGNBackward" else "autograd"
+            t = per_call({"d": train_fn(ours, x), "a": train_fn(plain_ag, x)}, repeats)
+            print(
+                f"| {n_in}/{n_out} | {batch} | {path} | {t['d'] * 1e6:.1f} | {t['a'] * 1e6:.1f} "
+                f"| {t['a'] / t['d']:.2f} |",
                 flush=True,
             )
 

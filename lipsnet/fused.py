@@ -134,16 +134,11 @@ class _MGN(torch.autograd.Function):
 
     @staticmethod
     def forward(  # type: ignore[override]
-        ctx: Any,
-        plmlp: PLMLP,
-        kplan: KPlan,
-        eps: float,
-        coef: float,
-        x: Tensor,
-        k: Tensor | None,
-        *params: Tensor,
+        ctx: Any, cfg: tuple[PLMLP, KPlan, float, float], x: Tensor, *params: Tensor
     ) -> Tensor:
+        plmlp, kplan, eps, coef = cfg
         n_f = 2 * len(plmlp.linears)
+        k = params[-1] if kplan is None else None
         k_saved: list[tuple[Tensor, Tensor]] = []
         if kplan == "scalar":
             k = F.softplus(params[n_f])
@@ -201,11 +196,11 @@ class _MGN(torch.autograd.Function):
         for w_grad, b_grad in zip(gw, gb, strict=True):
             grads += [w_grad, b_grad]
         if kplan is None:
-            return (None, None, None, None, None, gk, *grads)
+            return (None, None, *grads, gk)
         if kplan == "scalar":
             k_raw = saved[n_lin]
             grads.append(_aten.softplus_backward(gk, k_raw, 1.0, 20.0))
-            return (None, None, None, None, None, None, *grads)
+            return (None, None, *grads)
         k_ws = saved[n_lin:]
         k_grads: list[Tensor | None] = []
         gz = gk
@@ -216,7 +211,7 @@ class _MGN(torch.autograd.Function):
             k_grads = [torch.mm(gz.t(), h_in), gz.sum(0), *k_grads]
             if j > 0:
                 gz = torch.mm(gz, k_ws[j])
-        return (None, None, None, None, None, None, *grads, *k_grads)
+        return (None, None, *grads, *k_grads)
 
 
 def mgn(
@@ -242,5 +237,5 @@ def mgn(
     if kplan is None:
         if k is None:
             raise ValueError("give k, or k_params with their kplan")
-        return _MGN.apply(plmlp, None, eps, coef, x, k, *params)
-    return _MGN.apply(plmlp, kplan, eps, coef, x, None, *params, *k_params)
+        return _MGN.apply((plmlp, None, eps, coef), x, *params, k)
+    return _MGN.apply((plmlp, kplan, eps, coef), x, *params, *k_params)

@@ -12,6 +12,10 @@
 
 The penalty lambda * mean(K(x)^2) enters through the backward pass of whatever loss uses the
 output (see ``lipsnet.penalty``), so no call order of zero_grad / forward / backward loses it.
+
+Training calls (grad enabled) run as one autograd node with a hand-written backward where that
+applies (``lipsnet.fused``), and through autograd otherwise; inference under ``no_grad`` records
+nothing and runs the last steps in place.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ The paper trains with loss' = loss + lambda * mean(K(x)^2). The official module 
 term's gradient by calling backward() inside forward(), which the common
 ``out = actor(x); opt.zero_grad(); loss.backward(); opt.step()`` (CleanRL, SB3) erases.
 
-Here a gradient hook on the freshly computed K(x) adds
+Here (on the autograd path; the fused training node of ``lipsnet.fused`` does the same inside its
+own backward) a gradient hook on the freshly computed K(x) adds
 d(lambda * mean(K^2))/dK = 2 lambda K / numel(K) to the gradient arriving at K. The extra
 gradient therefore flows into K's parameters during the backward pass of whatever loss uses the
 output, exactly as if the penalty had been added to that loss, whatever the order of zero_grad,
