@@ -161,26 +161,21 @@ class PLMLP:
         return best[1]
 
     def forward_with_factors(
-        self,
-        x: Tensor,
-        inputs: list[Tensor] | None = None,
-        params: Sequence[Tensor] | None = None,
+        self, x: Tensor, params: Sequence[Tensor] | None = None
     ) -> tuple[Tensor, list[Tensor | None]]:
         """f(x) for x of shape (B, in), and the activation derivatives a'(z_i), shape (B, d_i).
 
         ``None`` stands for an Identity layer (factor 1). The derivatives follow PyTorch's own
         backward conventions at the kinks (ReLU: 1 iff z > 0; LeakyReLU/PReLU: 1 iff z > 0,
         else the slope; Hardtanh: 1 iff min < z < max), so they agree with autograd exactly.
-        ``inputs``, when given, receives the input of every Linear (for ``f_backward``);
-        ``params`` are the (weight, bias) tensors to use (default: ``self.params()``).
+        ``params`` are the (weight, bias) tensors to use (default: ``self.params()``). The
+        C++ training node (``csrc/mgn.cpp``) computes the same masks.
         """
         ps = self.params() if params is None else params
         factors: list[Tensor | None] = []
         grad = torch.is_grad_enabled()
         h = x
         for i, (kind, act) in enumerate(self.acts):
-            if inputs is not None:
-                inputs.append(h)
             z = F.linear(h, ps[2 * i], ps[2 * i + 1])
             if kind == "relu":
                 h = torch.relu(z) if grad else z.relu_()
@@ -201,8 +196,6 @@ class PLMLP:
             else:  # identity
                 h = z
                 factors.append(None)
-        if inputs is not None:
-            inputs.append(h)
         return F.linear(h, ps[-2], ps[-1]), factors
 
     def _chain(self, factors: list[Tensor | None], plan: _Plan, batch: int) -> tuple[Tensor, str]:
@@ -271,40 +264,35 @@ class PLMLP:
         return s, layout
 
     def rows(
-        self,
-        factors: list[Tensor | None],
-        saved: list[Tensor] | None = None,
-        weights: Sequence[Tensor] | None = None,
+        self, factors: list[Tensor | None], weights: Sequence[Tensor] | None = None
     ) -> Tensor:
         """J_f(x) output-first for a batch, shape (B, out, in): W_n D_{n-1} W_{n-1} ... D_1 W_1.
 
         The first step is ``_fold``; every later step is one masked product and one 2-D
-        matmul. Needs at least one hidden layer and a factor for every activation.
-        ``saved``, when given, receives the operands ``rows_backward`` needs; ``weights`` are
-        the weight tensors to use (default: from ``self.params()``).
+        matmul. Needs at least one hidden layer and a factor for every activation. ``weights``
+        are the weight tensors to use (default: from ``self.params()``). The C++ training node
+        (``csrc/mgn.cpp``) computes the same product and writes its backward out.
         """
         ws = self.params()[0::2] if weights is None else weights
         k_ = ws[-1].shape[0]
         d_last = factors[-1]
         assert d_last is not None
-        s = self._fold(ws[-1], d_last, ws[-2], saved)
+        s = self._fold(ws[-1], d_last, ws[-2])
         for i in range(len(ws) - 3, -1, -1):
             d = factors[i]
             assert d is not None
             du = d.unsqueeze(1)
             s2 = (s * du).view(-1, d.shape[1])  # (B * k, d_i)
-            if saved is not None:
-                saved += [du, s2]
             s = torch.mm(s2, ws[i]).view(-1, k_, ws[i].shape[1])
         return s
 
     @staticmethod
-    def _fold(s: Tensor, d: Tensor, m: Tensor, saved: list[Tensor] | None = None) -> Tensor:
+    def _fold(s: Tensor, d: Tensor, m: Tensor) -> Tensor:
         """S D M for a batch of masks d (B, d_) as reshape(d @ T), shape (B, k, c).
 
         T[j] = S[:, j] (x) M[j, :] is batch-free (d_, k * c): the same multiply-adds as
         (S * d) @ M without the (B, k, d_) broadcast product, and a backward of one matmul
-        (d is constant) instead of two. ``saved`` receives (S^T, M) as broadcast for T.
+        (d is constant) instead of two.
         """
         k_, d_ = s.shape
         c = m.shape[1]
@@ -312,68 +300,7 @@ class PLMLP:
         # contiguously and the reshape is a view, not a copy.
         st = s.t().contiguous().unsqueeze(-1)  # (d_, k, 1)
         m3 = m.unsqueeze(1)  # (d_, 1, c)
-        if saved is not None:
-            saved += [st, m3]
         return torch.mm(d, (st * m3).reshape(d_, k_ * c)).view(-1, k_, c)
-
-    def rows_backward(
-        self,
-        factors: list[Tensor | None],
-        saved: list[Tensor],
-        g_rows: Tensor,
-        ws: Sequence[Tensor],
-        gw: list[Tensor | None],
-    ) -> None:
-        """Weight gradients of sum(g_rows * rows(factors)) into ``gw`` (one slot per Linear).
-
-        ``saved`` is what ``rows`` recorded and ``ws`` the weights it used: the products of the
-        forward read backwards, with the masks constant (their derivative is zero a.e.).
-        """
-        n = len(ws)
-        st, m3 = saved[0], saved[1]
-        batch, k_ = g_rows.shape[0], g_rows.shape[1]
-        gs = g_rows
-        for i in range(n - 2):  # from the input end; the step with W_i saved (du, s2) at ``at``
-            at = 2 + 2 * (n - 3 - i)
-            du, s2 = saved[at], saved[at + 1]
-            g2 = gs.reshape(s2.shape[0], -1)
-            self._acc_mm(gw, i, s2.t(), g2)
-            gs = torch.mm(g2, ws[i].t()).view(batch, k_, -1).mul_(du)
-        d_last = factors[-1]
-        assert d_last is not None
-        gt = torch.mm(d_last.t(), gs.reshape(batch, -1)).view(st.shape[0], k_, m3.shape[2])
-        self._acc(gw, n - 2, (gt * st).sum(1))
-        self._acc(gw, n - 1, (gt * m3).sum(2).t())
-
-    def f_backward(
-        self,
-        inputs: list[Tensor],
-        factors: list[Tensor | None],
-        gy: Tensor,
-        ws: Sequence[Tensor],
-        gw: list[Tensor | None],
-        gb: list[Tensor | None],
-    ) -> None:
-        """The MLP's own backward for the output gradient ``gy``: weight gradients accumulated
-        into ``gw`` and bias gradients into ``gb`` (not the input's gradient)."""
-        gz = gy
-        for i in range(len(ws) - 1, -1, -1):
-            self._acc_mm(gw, i, gz.t(), inputs[i])
-            gb[i] = gz.sum(0)
-            if i > 0:
-                gz = torch.mm(gz, ws[i])
-                if factors[i - 1] is not None:
-                    gz.mul_(factors[i - 1])
-
-    @staticmethod
-    def _acc(gw: list[Tensor | None], i: int, g: Tensor) -> None:
-        gw[i] = g if gw[i] is None else gw[i] + g
-
-    @staticmethod
-    def _acc_mm(gw: list[Tensor | None], i: int, a: Tensor, b: Tensor) -> None:
-        """gw[i] += a @ b as one (add)mm, in place (the slots hold tensors made here)."""
-        g = gw[i]
-        gw[i] = torch.mm(a, b) if g is None else g.addmm_(a, b)
 
     def _far_weight(self, plan: _Plan) -> Tensor:
         return self.linears[0].weight if plan.output_first else self.linears[-1].weight.t()

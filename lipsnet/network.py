@@ -213,6 +213,9 @@ class LipsNet(nn.Module):
 
         self.fused_backward = bool(fused_backward)
         self._fusable = fused.supports(self._analytic)
+        self._fplan: fused.FPlan | None = (
+            fused.f_plan(self._analytic) if self._fusable and self._analytic else None
+        )
         # How the fused node computes K (None: K's activations are differentiated by autograd).
         self._kplan: fused.KPlan = fused.k_plan(self.k_net)
 
@@ -351,6 +354,7 @@ class LipsNet(nn.Module):
             and not x.requires_grad
             and not _functorch_active()
             and fused.applies(self._analytic, x.shape[0])  # type: ignore[arg-type]
+            and fused.available()  # builds the C++ node on first use (cached)
         )
 
     def _squash(self, out: Tensor) -> Tensor:
@@ -366,7 +370,9 @@ class LipsNet(nn.Module):
             if self._fused_ok(x):
                 assert self._analytic is not None
                 coef = 2.0 * self.penalty / k.numel() if inject else 0.0
-                return self._squash(fused.mgn(self._analytic, x, self.eps, coef, k=k))
+                return self._squash(
+                    fused.mgn(self._analytic, self._fplan, x, self.eps, coef, k=k)  # type: ignore[arg-type]
+                )
             if inject:
                 k = inject_penalty_grad(k, self.penalty)
             y, n = self._f_and_norm(x)
@@ -405,7 +411,13 @@ class LipsNet(nn.Module):
             numel_k = xb.shape[0] if self._k_layers is not None else 1
             coef = 2.0 * self.penalty / numel_k if inject else 0.0
             out = fused.mgn(
-                self._analytic, xb, self.eps, coef, k_params=k_params, kplan=self._kplan
+                self._analytic,
+                self._fplan,  # type: ignore[arg-type]
+                xb,
+                self.eps,
+                coef,
+                k_params=k_params,
+                kplan=self._kplan,
             )
             out = self._squash(out)
         else:

@@ -1,9 +1,10 @@
-"""The fused training node (lipsnet.fused) against autograd through the same forward.
+"""The C++ training node (lipsnet.fused, csrc/mgn.cpp) against autograd through the same forward.
 
 Every comparison builds two nets with identical weights, one with ``fused_backward=True`` (the
 default) and one with ``fused_backward=False``, and checks in float64 that the outputs and all
-parameter gradients agree; a guard checks that the fused node really computed the first one,
-so no test compares autograd with itself.
+parameter gradients agree; a guard checks that the node really computed the first one, so no
+test compares autograd with itself. Without a C++ toolchain the node cannot be built and these
+tests are skipped (the autograd path is what runs then, and the other LipsNet tests cover it).
 """
 
 from __future__ import annotations
@@ -17,8 +18,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from lipsnet import LipsNet
+from lipsnet import LipsNet, fused
 from lipsnet.fused import applies
+
+pytestmark = pytest.mark.skipif(
+    not fused.available(),
+    reason=f"the C++ training node could not be built: {fused.unavailable_reason()}",
+)
 
 F_ACTS = {
     "relu": nn.ReLU,
@@ -37,23 +43,13 @@ K_ACTS = {
 
 
 def is_fused(out: torch.Tensor) -> bool:
-    return type(out.grad_fn).__name__ == "_MGNBackward" or (
-        # squash / bounds add tanh (and addcmul) after the node
-        out.grad_fn is not None
-        and any(
-            type(f).__name__ == "_MGNBackward"
-            for f, _ in _walk(out.grad_fn, depth=3)
-        )
-    )
-
-
-def _walk(fn, depth: int):
-    if fn is None or depth == 0:
-        return
-    for nxt, i in fn.next_functions:
-        if nxt is not None:
-            yield nxt, i
-            yield from _walk(nxt, depth - 1)
+    """Whether the C++ node computed ``out`` (squash / bounds add tanh and addcmul after it)."""
+    frontier = [out.grad_fn]
+    for _ in range(3):
+        if any(fn is not None and "LipsNetMGN" in fn.name() for fn in frontier):
+            return True
+        frontier = [nxt for fn in frontier if fn is not None for nxt, _ in fn.next_functions]
+    return False
 
 
 def pair(n_in: int, n_out: int, **kw) -> tuple[LipsNet, LipsNet]:
@@ -88,14 +84,17 @@ def check_same_gradients(
 @pytest.mark.parametrize("local", [True, False], ids=["L", "G"])
 @pytest.mark.parametrize("act", list(F_ACTS))
 @pytest.mark.parametrize(
-    "n_in,n_out,hidden", [(24, 6, (64, 64)), (5, 3, (16,)), (9, 4, (8, 12, 6)), (2, 2, (4, 4))]
+    "n_in,n_out,hidden",
+    [(24, 6, (64, 64)), (5, 3, (16,)), (9, 4, (8, 12, 6)), (2, 1, (4, 4)), (15, 1, (64, 64))],
 )
 def test_gradients_equal_autograd(local, act, n_in, n_out, hidden) -> None:
     fused, ref = pair(
         n_in, n_out, local=local, hidden_sizes=hidden, activation=F_ACTS[act], penalty=0.1
     )
-    x = torch.randn(9, n_in, dtype=torch.float64)
-    check_same_gradients(fused, ref, x)
+    for batch in (9, 1):
+        fused.zero_grad()
+        ref.zero_grad()
+        check_same_gradients(fused, ref, torch.randn(batch, n_in, dtype=torch.float64))
 
 
 @pytest.mark.parametrize("k_act", list(K_ACTS))
@@ -116,10 +115,10 @@ def test_squash_and_bounds(bounds: bool) -> None:
 
 @settings(max_examples=30, deadline=None)
 @given(
-    n_in=st.integers(2, 12),
-    n_out=st.integers(2, 6),
+    n_in=st.integers(1, 12),
+    n_out=st.integers(1, 6),
     hidden=st.lists(st.integers(1, 10), min_size=1, max_size=3),
-    batch=st.integers(2, 17),
+    batch=st.integers(1, 17),
     local=st.booleans(),
     penalty=st.sampled_from([0.0, 1e-3, 0.5]),
     seed=st.integers(0, 2**16),
@@ -133,16 +132,14 @@ def test_random_shapes(n_in, n_out, hidden, batch, local, penalty, seed) -> None
 
 @pytest.mark.parametrize(
     "case",
-    ["batch of one", "one output", "spectral norm", "input requires grad", "out > in", "prelu",
+    ["spectral norm", "input requires grad", "out > in", "wide input (Gram)", "prelu",
      "switched off"],
 )
 def test_autograd_path_where_the_node_does_not_apply(case: str) -> None:
     kw: dict = {}
     n_in, n_out, batch = 6, 3, 5
-    if case == "batch of one":
-        batch = 1
-    elif case == "one output":
-        n_out = 1
+    if case == "wide input (Gram)":
+        n_in, n_out, batch = 376, 17, 100
     elif case == "spectral norm":
         kw["norm"] = "spectral"
     elif case == "out > in":
