@@ -23,7 +23,7 @@ from lipsnet.fused import applies
 
 pytestmark = pytest.mark.skipif(
     not fused.available(),
-    reason=f"the C++ training node could not be built: {fused.unavailable_reason()}",
+    reason=f"the C++ training node is unavailable here: {fused.unavailable_reason()}",
 )
 
 F_ACTS = {
