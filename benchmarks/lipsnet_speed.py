@@ -16,9 +16,9 @@ Printed ratios: "infer x MLP" = LipsNet-L inference time / MLP inference time (t
 batch 1); "train speed-up" = RefMGN training step time / LipsNet-L training step time (forward
 + backward; target >= 3 for inputs up to 24 and >= 1.5 at 376/17, batch 100).
 
-A second table compares LipsNet-L's two training paths in the same run: the default (the fused
-one-node step of ``lipsnet.fused`` where it applies, see docs/lipsnet.md) against
-``fused_backward=False`` (autograd through the same analytic forward).
+A second table compares LipsNet-L's two training paths in the same run: the default (the C++
+one-node step of ``lipsnet.fused`` where it applies, see docs/lipsnet.md; built before timing)
+against ``fused_backward=False`` (autograd through the same analytic forward).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import torch
 from torch import Tensor, nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from lipsnet import LipsNet  # noqa: E402
+from lipsnet import LipsNet, fused  # noqa: E402
 
 SIZES = [(2, 1), (15, 1), (24, 6), (376, 17)]
 BATCHES = [1, 100, 256]
@@ -134,6 +134,7 @@ def main() -> None:
     batches = [1, 100] if args.quick else BATCHES
     torch.set_num_threads(1)
     torch.manual_seed(0)
+    fused.load()  # build (or load) the C++ node before any timing
     print(f"torch {torch.__version__}, 1 thread, median of {repeats} rounds; times in microseconds")
     header = (
         "| in/out | batch | MLP infer | LipsNet-L infer | Ref infer | infer x MLP | "
@@ -161,7 +162,8 @@ def main() -> None:
                 flush=True,
             )
     print()
-    print("LipsNet-L training step: default (fused node where it applies) vs fused_backward=False")
+    node = "built" if fused.available() else f"unavailable: {fused.unavailable_reason()}"
+    print(f"LipsNet-L training step: default (C++ node where it applies; {node}) vs autograd")
     print("| in/out | batch | path taken | default train | autograd train | autograd / default |")
     print("|" + "---|" * 6)
     for n_in, n_out in SIZES:
@@ -171,7 +173,7 @@ def main() -> None:
         for batch in batches:
             x = torch.randn(batch, n_in)
             ours.train()
-            path = "fused" if type(ours(x).grad_fn).__name__ == "_MGNBackward" else "autograd"
+            path = "C++ node" if "LipsNetMGN" in ours(x).grad_fn.name() else "autograd"
             t = per_call({"d": train_fn(ours, x), "a": train_fn(plain_ag, x)}, repeats)
             print(
                 f"| {n_in}/{n_out} | {batch} | {path} | {t['d'] * 1e6:.1f} | {t['a'] * 1e6:.1f} "

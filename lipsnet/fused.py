@@ -33,6 +33,7 @@ its output K(x) enters the node. The node is first-order: a double backward
 from __future__ import annotations
 
 import os
+import shutil
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -154,6 +155,7 @@ def load(verbose: bool = False) -> Any:
     try:
         from torch.utils import cpp_extension
 
+        _ninja_on_path()
         tag = torch.__version__.replace(".", "_").replace("+", "_")
         _state["module"] = cpp_extension.load(
             name=f"lipsnet_mgn_{tag}",
@@ -172,6 +174,18 @@ def load(verbose: bool = False) -> Any:
             stacklevel=3,
         )
     return _state["module"]
+
+
+def _ninja_on_path() -> None:
+    """Put the ``ninja`` PyPI package's binary on PATH if no ninja is found there (a venv used
+    without activation: ``.venv/bin/python ...``), since the build runs ``ninja`` by name."""
+    if shutil.which("ninja") is not None:
+        return
+    try:
+        import ninja  # type: ignore[import-not-found]
+    except ImportError:
+        return
+    os.environ["PATH"] = ninja.BIN_DIR + os.pathsep + os.environ.get("PATH", "")
 
 
 def available() -> bool:

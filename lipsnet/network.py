@@ -13,9 +13,9 @@
 The penalty lambda * mean(K(x)^2) enters through the backward pass of whatever loss uses the
 output (see ``lipsnet.penalty``), so no call order of zero_grad / forward / backward loses it.
 
-Training calls (grad enabled) run as one autograd node with a hand-written backward where that
-applies (``lipsnet.fused``), and through autograd otherwise; inference under ``no_grad`` records
-nothing and runs the last steps in place.
+Training calls (grad enabled) run as one C++ autograd node where that applies (``lipsnet.fused``),
+and through autograd otherwise; inference under ``no_grad`` records nothing and runs the last
+steps in place.
 """
 
 from __future__ import annotations
@@ -127,12 +127,12 @@ class LipsNet(nn.Module):
             False, add ``net.penalty_loss(x)`` to your loss yourself.
         jacobian: "auto" (analytic when possible), "analytic" (error if impossible) or "func"
             (always torch.func, the official approach; mainly for testing and comparison).
-        fused_backward: with grad enabled, compute the output and its backward as one autograd
-            node with a hand-written backward (``lipsnet.fused``; the same products, a faster
-            training step) whenever it applies: analytic Jacobian, ``norm="fro"``, ReLU /
-            LeakyReLU / Hardtanh activations, an input that does not require grad. False
-            always differentiates through the analytic forward with autograd (needed for
-            double backward, e.g. gradients of gradients with respect to the weights).
+        fused_backward: with grad enabled, compute the output and its backward as one C++
+            autograd node (``lipsnet.fused``, compiled on first use and cached; the same
+            numbers, a faster training step) wherever it applies: analytic Jacobian,
+            ``norm="fro"``, ReLU / LeakyReLU / Hardtanh activations, the output-first plan, an
+            input that does not require grad, and a C++ toolchain. False always
+            differentiates the analytic forward with autograd (needed for double backward).
     """
 
     def __init__(
