@@ -346,7 +346,7 @@ class LipsNet(nn.Module):
 
     # ------------------------------------------------------------------ forward
     def _fused_ok(self, x: Tensor) -> bool:
-        """Whether the one-node fused path (``lipsnet.fused``) computes this call."""
+        """Whether the C++ training node (``lipsnet.fused``) computes this call."""
         return (
             self.fused_backward
             and self._fusable
