@@ -213,3 +213,32 @@ def test_replaced_parameter_is_used() -> None:
     ref.f[0].weight = nn.Parameter(new.detach().clone())
     check_same_gradients(fused, ref, torch.randn(5, 6, dtype=torch.float64))
     assert new.grad is not None
+
+
+@pytest.mark.parametrize("layout", ["transposed", "expanded", "sliced"])
+def test_strided_inputs(layout: str) -> None:
+    fused_net, ref = pair(24, 6)
+    if layout == "transposed":
+        x = torch.randn(24, 8, dtype=torch.float64).t()
+    elif layout == "expanded":
+        x = torch.randn(1, 24, dtype=torch.float64).expand(5, 24)
+    else:
+        x = torch.randn(7, 48, dtype=torch.float64)[:, ::2]
+    assert not x.is_contiguous()
+    check_same_gradients(fused_net, ref, x)
+
+
+def test_float32() -> None:
+    """The default dtype: the same numbers up to float32 rounding."""
+    torch.manual_seed(0)
+    fused_net = LipsNet(24, 6, penalty=0.1)
+    ref = copy.deepcopy(fused_net)
+    ref.fused_backward = False
+    x = torch.randn(32, 24)
+    out_f, out_r = fused_net(x), ref(x)
+    assert is_fused(out_f)
+    torch.testing.assert_close(out_f, out_r, rtol=1e-5, atol=1e-6)
+    out_f.square().mean().backward()
+    out_r.square().mean().backward()
+    for p, q in zip(fused_net.parameters(), ref.parameters(), strict=True):
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-4, atol=1e-6)
