@@ -198,7 +198,13 @@ class PLMLP:
                 factors.append(None)
         return F.linear(h, ps[-2], ps[-1]), factors
 
-    def _chain(self, factors: list[Tensor | None], plan: _Plan, batch: int) -> tuple[Tensor, str]:
+    def _chain(
+        self,
+        factors: list[Tensor | None],
+        plan: _Plan,
+        batch: int,
+        weights: Sequence[Tensor] | None = None,
+    ) -> tuple[Tensor, str]:
         """Partial product S: everything but the far-end weight when ``plan.gram``.
 
         Output-first S = W_n D_{n-1} ... (rows, k = out); input-first S = W_1^T D_1 ... (k = in),
@@ -209,8 +215,10 @@ class PLMLP:
           action: plain 2-D matmuls, the cheapest case);
         * "single": (k, d) for a batch of one (the (1, d) masks broadcast over the rows);
         * "batched": (B, k, d) otherwise.
+
+        ``weights`` are the weight tensors to use (default: from ``self.params()``).
         """
-        ws = self.params()[0::2]
+        ws = self.params()[0::2] if weights is None else weights
         n = len(ws)
         if plan.output_first:
             s: Tensor = ws[-1]
@@ -302,13 +310,21 @@ class PLMLP:
         m3 = m.unsqueeze(1)  # (d_, 1, c)
         return torch.mm(d, (st * m3).reshape(d_, k_ * c)).view(-1, k_, c)
 
-    def _far_weight(self, plan: _Plan) -> Tensor:
-        return self.linears[0].weight if plan.output_first else self.linears[-1].weight.t()
+    def jacobian_norm(
+        self,
+        factors: list[Tensor | None],
+        norm: str,
+        batch: int,
+        weights: Sequence[Tensor] | None = None,
+    ) -> Tensor:
+        """||J_f(x)|| of shape (B, 1) from the collected factors, differentiable in the weights.
 
-    def jacobian_norm(self, factors: list[Tensor | None], norm: str, batch: int) -> Tensor:
-        """||J_f(x)|| of shape (B, 1) from the collected factors, differentiable in the weights."""
+        ``weights``: the weight tensors (default: from ``self.params()``), e.g. the ones the
+        forward pass used, so they are looked up once per call.
+        """
+        ws = self.params()[0::2] if weights is None else weights
         plan = self.plan(batch)
-        s, layout = self._chain(factors, plan, batch)
+        s, layout = self._chain(factors, plan, batch, ws)
         if not plan.gram:
             if layout == "row":  # a row (or column) vector: every norm is the Euclidean one
                 return torch.linalg.vector_norm(s, dim=-1, keepdim=True)
@@ -317,7 +333,7 @@ class PLMLP:
             if norm == "fro":  # one 2-D reduction straight to (B, 1)
                 return torch.linalg.vector_norm(s.flatten(1), dim=1, keepdim=True)
             return matrix_norm(s, norm).unsqueeze(-1)
-        m = self._far_weight(plan)
+        m = ws[0] if plan.output_first else ws[-1].t()  # the far-end weight
         gram = m @ m.t()  # (d, d), batch-free
         sg = s @ gram
         if layout == "row":

@@ -214,7 +214,7 @@ class LipsNet(nn.Module):
         self.fused_backward = bool(fused_backward)
         self._fusable = fused.supports(self._analytic)
         self._fplan: fused.FPlan | None = (
-            fused.f_plan(self._analytic) if self._fusable and self._analytic else None
+            fused.f_plan(self._analytic) if self._fusable else None  # type: ignore[arg-type]
         )
         # How the fused node computes K (None: K's activations are differentiated by autograd).
         self._kplan: fused.KPlan = fused.k_plan(self.k_net)
@@ -329,8 +329,9 @@ class LipsNet(nn.Module):
     def _f_and_norm(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """f(x) (B, out) and ||J_f(x)|| (B, 1) in one pass over f's layers."""
         if self._analytic is not None:
-            y, factors = self._analytic.forward_with_factors(x)
-            return y, self._analytic.jacobian_norm(factors, self.norm, x.shape[0])
+            params = self._analytic.params()  # looked up once for f and its Jacobian
+            y, factors = self._analytic.forward_with_factors(x, params)
+            return y, self._analytic.jacobian_norm(factors, self.norm, x.shape[0], params[0::2])
         y, jac = func_jacobian(self.f, x)
         return y, matrix_norm(jac, self.norm).unsqueeze(-1)
 
@@ -364,10 +365,15 @@ class LipsNet(nn.Module):
                 out = torch.addcmul(self.action_bias, out, self.action_scale)
         return out
 
-    def _head(self, x: Tensor, k: Tensor, inject: bool = False) -> Tensor:
-        """K f(x) / (||J_f(x)|| + eps), then tanh / scaling; ``inject`` adds the penalty grad."""
+    def _head(
+        self, x: Tensor, k: Tensor, inject: bool = False, fused_ok: bool | None = None
+    ) -> Tensor:
+        """K f(x) / (||J_f(x)|| + eps), then tanh / scaling; ``inject`` adds the penalty grad.
+
+        ``fused_ok``: ``_fused_ok(x)`` when the caller has already evaluated it.
+        """
         if torch.is_grad_enabled():
-            if self._fused_ok(x):
+            if self._fused_ok(x) if fused_ok is None else fused_ok:
                 assert self._analytic is not None
                 coef = 2.0 * self.penalty / k.numel() if inject else 0.0
                 return self._squash(
@@ -403,7 +409,8 @@ class LipsNet(nn.Module):
         using this output also adds grad of ``penalty * mean(K(x)^2)`` to K's parameters.
         """
         xb, unbatched = self._prepare(x)
-        if self._kplan is not None and torch.is_grad_enabled() and self._fused_ok(xb):
+        fused_ok = torch.is_grad_enabled() and self._fused_ok(xb)
+        if fused_ok and self._kplan is not None:
             # K(x), f(x), ||J_f(x)|| and the output in one autograd node.
             assert self._analytic is not None
             k_params = self._k_tensors()
@@ -422,7 +429,7 @@ class LipsNet(nn.Module):
             out = self._squash(out)
         else:
             k = self._k(xb)
-            out = self._head(xb, k, self._inject(k.requires_grad))
+            out = self._head(xb, k, self._inject(k.requires_grad), fused_ok)
         return out.squeeze(0) if unbatched else out
 
     def forward_fixed_k(self, x: Tensor, k: Tensor | float) -> Tensor:

@@ -191,7 +191,7 @@ struct LipsNetMGN : public torch::autograd::Function<LipsNetMGN> {
     // the folded first step
     auto gt = at::mm(factors[n_lin - 2].t(), gs.reshape({batch, -1}))
                   .view({st.size(0), k_out, m3.size(2)});
-    gw[n_lin - 2] = gw[n_lin - 2].defined() ? gw[n_lin - 2] + (gt * st).sum(1) : (gt * st).sum(1);
+    gw[n_lin - 2] = (gt * st).sum(1);  // the later steps only touched W_0 .. W_{n-3}
     gw[n_lin - 1] = (gt * m3).sum(2).t();
     // f's own backward
     Tensor gz = g * r;
