@@ -17,10 +17,11 @@ Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) unde
   actors report it so already, the tanh actors' K is multiplied by the half-range of the
   bounds); (d) the particle position x1, mean +- std, of both (the paper's panel (b)).
 * ``fig14`` (paper appendix F, figure 14; the vehicle tasks): per env of a sweep written by
-  ``agents.sweep``, return and action fluctuation against the evaluation noise level (log x),
-  one line per actor: the interquartile mean over seeds with its 95 % percentile bootstrap CI
-  band (``agents.stats``, as ``agents.report``; the paper's shadow was the standard deviation),
-  at the noise levels of tables 11/12; MPC (noise-free) as a dashed reference line.
+  ``agents.sweep`` (or of ``benchmarks/paper_4_2.py``'s results directory), return and action
+  fluctuation against the evaluation noise level (log x), one line per actor: the
+  interquartile mean over seeds with its 95 % percentile bootstrap CI band (``agents.stats``,
+  as ``agents.report``; the paper's shadow was the standard deviation), at the noise levels
+  of tables 11/12; MPC (noise-free) as a dashed reference line.
 * ``trajectory`` (paper figures 6/7): one episode per policy from the same evaluation start on
   the reference (zero start errors, ``t0`` from ``reset(seed=SEED)``), under observation noise
   ``--noise`` (0.002, figures 6/7); MPC (``--mpc``) from the true state, noise-free. Panels:
@@ -309,6 +310,57 @@ def load_mpc_reference(path: str | Path) -> tuple[str, dict[str, float]]:
                                      "fluctuation": float(np.mean(d["fluctuations"]))}
     raise ValueError(f"--mpc {path}: not an MPC result (expected benchmarks/paper_4_2.py's "
                      f"<task>__mpc.json or benchmarks/mpc_vehicle.py --json output)")
+
+
+def load_paper_4_2(out_dir: str | Path) -> tuple[Any, dict[str, dict[str, float]]]:
+    """``benchmarks/paper_4_2.py``'s results directory (``OUT/<task>__<actor>__s<seed>.json``)
+    as an ``agents.report.SweepData`` (rows: the actors; a run's score at a level: its mean
+    over the evaluation episodes, as a sweep's), and its MPC references by env id."""
+    from agents.report import METRICS, SweepData
+
+    ids = {"sine": VEHICLE_IDS[0], "double_line": VEHICLE_IDS[1]}
+    out_dir = Path(out_dir)
+    data = SweepData(out_dir.name, "mlp", [], [], {})
+    mpc: dict[str, dict[str, float]] = {}
+    for path in sorted(out_dir.glob("*.json")):
+        try:
+            result = json.loads(path.read_text())
+            spec, evals = result["spec"], result["evals"]
+            env = ids[spec["task"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if spec.get("actor") == "mpc":
+            mpc[env] = load_mpc_reference(path)[1]
+            continue
+        if env not in data.envs:
+            data.envs.append(env)
+            data.noise[env] = []
+        if spec["actor"] not in data.rows:
+            data.rows.append(spec["actor"])
+        data.episodes[env] = int(spec.get("episodes", 0))
+        for label, scores in evals.items():
+            if label not in data.noise[env]:
+                data.noise[env].append(label)
+            for metric in METRICS:
+                data.scores.setdefault((env, label, spec["actor"], metric), {})[
+                    int(spec["seed"])] = float(scores[metric])
+    order = ("mlp", "lipsnet-l", "lipsnet-g")  # the script's (and tables 11/12's) order
+    data.rows.sort(key=lambda r: (order.index(r.removesuffix("-env"))
+                                  if r.removesuffix("-env") in order else len(order), r))
+    return data, mpc
+
+
+def load_results(path: str | Path) -> tuple[Any, dict[str, dict[str, float]]]:
+    """A sweep directory (``agents.report.load_sweep``; no MPC) or ``benchmarks/paper_4_2.py``'s
+    results directory (:func:`load_paper_4_2`, with its MPC runs)."""
+    from agents.report import SWEEP_FILE, load_sweep
+
+    path = Path(path)
+    if not (path / SWEEP_FILE).is_file():
+        data, mpc = load_paper_4_2(path) if path.is_dir() else (None, {})
+        if data is not None and data.scores:
+            return data, mpc
+    return load_sweep(path), {}
 
 
 # -- trajectory ---------------------------------------------------------------------------------
@@ -616,7 +668,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(f2)
 
     f14 = sub.add_parser("fig14", help="figure 14's trends on the vehicle tasks (section 4.2)")
-    f14.add_argument("sweep_dir", type=Path, help="a sweep directory (agents.sweep)")
+    f14.add_argument("sweep_dir", type=Path,
+                     help="a sweep directory (agents.sweep) or benchmarks/paper_4_2.py's --out "
+                          "directory (whose MPC runs are used)")
     f14.add_argument("--mpc", type=Path, nargs="+", default=[], metavar="MPC_JSON",
                      help="MPC results (benchmarks/paper_4_2.py's <task>__mpc.json or "
                           "benchmarks/mpc_vehicle.py --json), one per task")
@@ -670,14 +724,14 @@ def cmd_fig2(args: argparse.Namespace) -> list[Path]:
 
 
 def cmd_fig14(args: argparse.Namespace) -> list[Path]:
-    from agents.report import METRICS, load_sweep
+    from agents.report import METRICS
 
     if not 0 < args.confidence < 1:
         raise ValueError(f"--confidence must be in (0, 1), got {args.confidence}")
     if args.resamples < 100:
         raise ValueError(f"--resamples must be >= 100, got {args.resamples}")
-    mpc = dict(load_mpc_reference(p) for p in args.mpc)
-    data = load_sweep(args.sweep_dir)
+    data, mpc = load_results(args.sweep_dir)
+    mpc.update(load_mpc_reference(p) for p in args.mpc)
     envs = args.env or [e for e in data.envs if _level_labels(data, e, args.levels)]
     for e in envs:
         if e not in data.envs:

@@ -258,6 +258,34 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     assert "no env evaluated at the levels" in capsys.readouterr().err
 
 
+def test_fig14_reads_paper_4_2_results_and_their_mpc(tmp_path: Path) -> None:
+    out = tmp_path / "paper42"  # benchmarks/paper_4_2.py's --out: one JSON per run
+    out.mkdir()
+    noises = (1e-4, 1e-3, 1e-2)
+    for (row, seed), per_noise in SCORES.items():
+        evals = {str(n): {"return": per_noise[f"{n:g}"][0], "reward_per_step": 0.0,
+                          "fluctuation": per_noise[f"{n:g}"][1]} for n in noises}
+        spec = {"name": f"sine__{row}__s{seed}", "task": "sine", "actor": row, "seed": seed,
+                "episodes": 10}
+        (out / f"{spec['name']}.json").write_text(json.dumps({"evals": evals, "spec": spec}))
+    (out / "sine__mpc.json").write_text(json.dumps(
+        {"evals": {"0": {"return": -0.0595, "fluctuation": 0.0027}},
+         "spec": {"task": "sine", "actor": "mpc", "seed": 0}}))
+    data, mpc = pf.load_results(out)
+    assert data.envs == [SINE] and data.rows == ["mlp", "lipsnet-l"]
+    assert mpc == {SINE: {"return": -0.0595, "fluctuation": 0.0027}}
+    tr = pf.trends(data, SINE, "fluctuation", n_resamples=300)["mlp"]
+    np.testing.assert_allclose(tr.x, noises)
+    values = [SCORES[("mlp", s)]["0.001"][1] for s in range(6)]
+    assert (tr.iqm[1], tr.low[1], tr.high[1]) == pytest.approx(
+        stats.iqm_ci(values, n_resamples=300))
+    if importlib.util.find_spec("matplotlib") is not None:
+        assert pf.main(["fig14", str(out), "--resamples", "200", "--out",
+                        str(tmp_path / "figs")]) == 0
+        d = np.load(tmp_path / "figs" / "fig14_VehicleSine-v0.npz")
+        assert float(d["return__mpc"]) == -0.0595
+
+
 # -- trajectory ---------------------------------------------------------------------------------
 
 
