@@ -8,7 +8,10 @@ that level and ``RecordActionFluctuation``, then the run's smoothing methods'
 ``wrap_env(training=False)``). Noise levels are numbers, ``paper`` (the env's paper noise,
 e.g. table 15's for DeepMind Control) or ``train`` (the run's own training noise, the
 default). The fluctuation is scored over the setup's window (the first 500 steps of cartpole
-and reacher, paper section 4.3) unless ``--score-all-steps``.
+and reacher, paper section 4.3) unless ``--score-all-steps``. ``--env-kwargs JSON`` passes
+keyword arguments to the evaluation env's ``gym.make`` (e.g. ``'{"init_low": -0.5,
+"init_high": 0.5}'``: the double integrator's starts U[-0.5, 0.5]^2, the original's work space;
+``'{"init_errors": [0, 0, 0, 0]}'``: the vehicles start on the reference).
 
 Episode ``i`` starts from ``reset(seed=seed + i)``, so every policy evaluated with the same
 seed sees the same initial states and the same noise sequence until their actions differ. The
@@ -239,6 +242,44 @@ def resolve_eval_noise(level: float | str, run: dict[str, Any]) -> tuple[str, No
     return noise_label(level), check_noise(level)
 
 
+def parse_env_kwargs(text: str) -> dict[str, Any]:
+    """``--env-kwargs``: a JSON object of keyword arguments for the env's ``gym.make``."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not valid JSON ({exc.msg}); expected an object such as "
+            f"'{{\"init_low\": -0.5, \"init_high\": 0.5}}'") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(
+            f"expected a JSON object of gym.make keyword arguments, got {text!r}")
+    return value
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None,
+                     flag: str = "--env-kwargs") -> None:
+    """ValueError naming ``flag`` unless ``gym.make(env_id, **env_kwargs)`` builds and resets.
+
+    Run before any episode, so that a key the env does not take (a TypeError from its
+    constructor) or a value it refuses fails at once with the env's own message.
+    """
+    if not env_kwargs:
+        return
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"{flag} must be a JSON object, got {env_kwargs!r}")
+    shown = json.dumps(env_kwargs)
+    try:
+        env = make_env(env_id, make_kwargs=env_kwargs, record_fluctuation=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{flag} {shown}: {env_id} rejects it ({exc})") from None
+    try:
+        env.reset(seed=0)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{flag} {shown}: {env_id} rejects it at reset ({exc})") from None
+    finally:
+        env.close()
+
+
 def check_output_dir(path: str | Path, flag: str, shown: str | Path | None = None) -> None:
     """ValueError unless ``path`` is, or can be created as, a writable directory.
 
@@ -308,6 +349,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
                    help=f"episode i starts from reset(seed=SEED + i), SEED >= 0 "
                         f"({DEFAULT_EVAL_SEED})")
+    p.add_argument("--env-kwargs", type=parse_env_kwargs, default=None, metavar="JSON",
+                   help="keyword arguments of the evaluation env's gym.make, a JSON object, "
+                        "e.g. '{\"init_low\": -0.5, \"init_high\": 0.5}' (the double "
+                        "integrator's starts U[-0.5, 0.5]^2) or '{\"init_errors\": [0, 0, 0, "
+                        "0]}' (the vehicles start on the reference)")
     p.add_argument("--score-all-steps", action="store_true",
                    help="score the fluctuation over every step, not the setup's window (the "
                         "paper scored the first 500 steps of cartpole and reacher)")
@@ -332,22 +378,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         policy, run = load_policy(args.run_dir, args.imports)
         levels = [resolve_eval_noise(level, run)
                   for level in (args.obs_noise or [TRAIN_NOISE])]
+        check_env_kwargs(run["env"], args.env_kwargs)
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     rows: list[tuple[str, EvalResult]] = []
     for label, level in levels:
         rows.append((label, evaluate_policy(
             policy, run["env"], episodes=args.episodes, obs_noise=level, seed=args.seed,
-            methods=policy.methods, score_all_steps=args.score_all_steps)))
+            make_kwargs=args.env_kwargs, methods=policy.methods,
+            score_all_steps=args.score_all_steps)))
     scoring = describe_scoring(run["env"], args.score_all_steps)
     methods = ", ".join(m["name"] for m in run.get("methods", [])) or "none"
     title = (f"{run['env']}  actor={run['actor']}  methods={methods}  {args.episodes} episodes"
-             f"  seeds {args.seed}..{args.seed + args.episodes - 1}\n{scoring}")
+             f"  seeds {args.seed}..{args.seed + args.episodes - 1}"
+             + (f"  env kwargs {json.dumps(args.env_kwargs)}" if args.env_kwargs else "")
+             + f"\n{scoring}")
     print(format_table(rows, title))
     if args.json is not None:
         payload = {"run_dir": str(args.run_dir), "env": run["env"], "actor": run["actor"],
                    "methods": run.get("methods", []), "episodes": args.episodes,
-                   "seed": args.seed, "scoring": scoring,
+                   "seed": args.seed, "env_kwargs": args.env_kwargs or {},
+                   "scoring": scoring,
                    "score_all_steps": args.score_all_steps,
                    "results": {label: r.to_dict() for label, r in rows}}
         if write_json_safely(payload, args.json) != args.json:

@@ -199,6 +199,7 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
         shown = {k: (v.get("label") if k == "variant" else v) for k, v in chosen.items()}
         points.append(Point(index, str(options["env"]), label, seed, shown, options,
                             dict(evaluation), key, name))
+    _check_env_kwargs(evaluation, eval_flags, [p.env for p in points])
     baseline = spec.get("baseline")
     labels = sorted({p.label for p in points})
     if baseline is not None and baseline not in labels:
@@ -333,6 +334,9 @@ class _Flags:
                                 f"got {value!r}")
             return [flag] if value else []
         if isinstance(value, dict):
+            if action.nargs is None and not isinstance(action, argparse._AppendAction):
+                # a flag of one value (agents.evaluate --env-kwargs): the table's JSON text
+                return [flag, json.dumps(value)]
             value = [f"{k}={json.dumps(v)}" for k, v in value.items()]
         if isinstance(value, list):
             if not value:
@@ -423,6 +427,21 @@ def _check_eval(evaluation: Mapping[str, Any], flags: EvalFlags) -> None:
         if len(set(map(str, levels))) != len(levels):
             raise SpecError(f"[eval] obs_noise repeats a level: {levels}")
     flags.parse(["RUN_DIR", *flags.protocol_argv(evaluation)])
+
+
+def _check_env_kwargs(evaluation: Mapping[str, Any], flags: EvalFlags,
+                      envs: Sequence[str]) -> None:
+    """SpecError unless every env of the grid takes the [eval] env_kwargs (built and reset)."""
+    if "env_kwargs" not in evaluation:
+        return
+    from agents.evaluate import check_env_kwargs
+
+    env_kwargs = flags.parse(["RUN_DIR", *flags.protocol_argv(evaluation)])["env_kwargs"]
+    for env in dict.fromkeys(envs):
+        try:
+            check_env_kwargs(env, env_kwargs, "[eval] env_kwargs")
+        except ValueError as exc:
+            raise SpecError(str(exc)) from None
 
 
 def _check_noise(value: Any, what: str) -> None:
