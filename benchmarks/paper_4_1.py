@@ -1,37 +1,46 @@
-"""Paper section 4.1 (tables 17, 19, 20): INFADP x actors x seeds on the double integrator.
+"""Paper section 4.1 (tables 17, 19, 20): INFADP on the double integrator, in the paper's layout.
 
-Each run trains INFADP (paper table 9 unless overridden) with one actor and one seed, with or
-without the U(-0.2, 0.2) training noise, then evaluates the deterministic policy at the noise
-levels of tables 19/20 from the evaluation starts (default U[-0.5, 0.5]^2, the original's work
-space; ``--eval-half-width 1`` for the training distribution). Every run's numbers go to
-``OUT/<run>.json`` as soon as it finishes, and finished runs are skipped when the script is
-started again, so the grid can be run piecewise (or as separate jobs with ``--actors`` /
-``--seeds`` / ``--train-noise`` subsets). ``--report`` prints the tables (IQM over seeds with a
-95 % bootstrap CI, and mean +- std) from whatever has finished::
+The grid runs through the sweep runner (``benchmarks/sweeps/paper_4_1.toml``: trained with the
+paper's U(-0.2, 0.2); ``paper_4_1_clean.toml``: without training noise); this script reads the
+finished or partial sweep directories and prints, per training noise, one table: rows = (noise
+level, actor), our IQM [95 % CI] and mean ± std over seeds (``agents.stats``, as
+``agents.report``) beside the paper's mean ± std (tables 19 and 20; table 17 is the 0.2 row),
+with the LQR row: the discounted LQR gain of ``benchmarks/infadp_lqr.py`` evaluated with the
+sweep's own evaluation protocol (episodes, seeds, start distribution, noise levels), cached in
+``SWEEP_DIR/references/lqr__DoubleIntegrator-v0.json``::
 
-    python benchmarks/paper_4_1.py --out runs/paper41 --steps 200000          # the full grid
-    python benchmarks/paper_4_1.py --out runs/paper41 --report > table.md     # the tables
+    python -m agents.sweep benchmarks/sweeps/paper_4_1.toml --workers 2
+    python -m agents.sweep benchmarks/sweeps/paper_4_1_clean.toml --workers 2
+    python benchmarks/paper_4_1.py runs/sweeps/paper_4_1 runs/sweeps/paper_4_1_clean > tables.md
 
-A run's score is the mean over its evaluation episodes (return: sum of the 200 rewards;
-fluctuation: the paper's eq. 3 ratio in force units, whole episode); the IQM and CI are over
-seeds. One torch thread per process.
+A run's score is the mean over its evaluation episodes (return: the sum of the 200 rewards;
+fluctuation: the paper's eq. 3 ratio in force units over the whole episode).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import time
-from collections.abc import Callable, Sequence
+import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
+from paper_tables import (
+    FOOTNOTE,
+    Reference,
+    Sweep,
+    describe,
+    load,
+    missing_lines,
+    protocol_args,
+    read_reference,
+    reference_path,
+    table,
+    write_reference,
+)
 
 ENV = "SmoothGym/DoubleIntegrator-v0"
-ACTORS = ("mlp", "mlp-sn", "lipsnet-g", "lipsnet-l")
-EVAL_NOISES = (0.01, 0.05, 0.1, 0.2, 0.3)  # tables 19 and 20
+ACTORS = ("mlp", "mlp-sn", "lipsnet-g-env", "lipsnet-l-env")
+DIGITS = {"return": 2, "fluctuation": 3}
 #: Paper tables 19 / 20 (INFADP, mean +- std): noise -> actor -> (return, fluctuation).
 PAPER = {
     0.01: {"mlp": ("-51.0 ± 0.1", "0.02 ± 0.01"), "mlp-sn": ("-62.0 ± 0.1", "0.01 ± 0.01"),
@@ -50,127 +59,87 @@ PAPER = {
           "lipsnet-g": ("-74.3 ± 2.1", "0.28 ± 0.01"),
           "lipsnet-l": ("-65.3 ± 1.6", "0.20 ± 0.01")},
 }
-#: Table 9's actor settings (K_init 1, lambda 0.1) and appendix J's MLP-SN (Lipschitz 1).
-ACTOR_OPTIONS: dict[str, dict[str, Any]] = {
-    "mlp": {}, "mlp-sn": {"layer_norms": 1.0},
-    "lipsnet-g": {"k_init": 1.0, "penalty": 0.1}, "lipsnet-l": {"k_init": 1.0, "penalty": 0.1},
-    "lipsnet-g-env": {"k_init": 1.0, "penalty": 0.1},
-    "lipsnet-l-env": {"k_init": 1.0, "penalty": 0.1},
-}
 
 
-def iqm_ci(values: Sequence[float], n_boot: int = 2000, seed: int = 0
-           ) -> tuple[float, float, float]:
-    """Interquartile mean and a 95 % percentile-bootstrap CI over ``values`` (seeds)."""
-    x = np.sort(np.asarray(values, dtype=np.float64))
-
-    def iqm(v: np.ndarray) -> float:
-        v = np.sort(v)
-        n = len(v)
-        lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
-        return float(v[lo:hi].mean()) if hi > lo else float(v.mean())
-
-    rng = np.random.default_rng(seed)
-    boots = [iqm(rng.choice(x, len(x))) for _ in range(n_boot)] if len(x) > 1 else [iqm(x)]
-    return iqm(x), float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
+def paper(actor: str, noise: float | None) -> tuple[str, str] | None:
+    return PAPER.get(noise, {}).get(actor) if noise is not None else None
 
 
-def fmt_stats(values: Sequence[float], digits: int) -> str:
-    if not values:
-        return "-"
-    m, lo, hi = iqm_ci(values)
-    return (f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]; {np.mean(values):.{digits}f} "
-            f"± {np.std(values):.{digits}f} (n={len(values)})")
+def lqr_reference(sweep: Sweep, train_noise: Any = 0.0, env: str = ENV) -> Reference:
+    """The LQR controller ``a = clip(-K x)`` under the sweep's evaluation protocol (cached).
+
+    It acts on the (noisy) observation, as the learned policies do, at every noise level of
+    the protocol (``train``: the group's training noise); the cache is reused while the
+    protocol is unchanged.
+    """
+    from infadp_lqr import lqr_gain
+
+    from agents.evaluate import evaluate_policy, resolve_eval_noise
+
+    protocol = sweep.protocol[env]
+    path = reference_path(sweep.path, "lqr", env)
+    cached = read_reference(path)
+    if cached is not None and cached.get("protocol") == protocol and \
+            cached.get("train_noise") == train_noise:
+        return Reference("LQR", cached["results"])
+    args = protocol_args(protocol)
+    gain = lqr_gain()
+
+    def policy(obs: Any) -> Any:
+        return -(gain @ obs.astype("float64"))
+
+    results = {}
+    for level in args.obs_noise or ["train"]:
+        label, noise = resolve_eval_noise(level, {"obs_noise": train_noise})
+        results[label] = evaluate_policy(
+            policy, env, episodes=args.episodes, obs_noise=noise, seed=args.seed,
+            make_kwargs=args.env_kwargs, score_all_steps=args.score_all_steps).to_dict()
+    write_reference(path, {"controller": "lqr", "gain": gain.ravel().tolist(), "env": env,
+                           "protocol": protocol, "train_noise": train_noise,
+                           "results": results})
+    return Reference("LQR", results)
 
 
-def run_grid(runs: Sequence[dict[str, Any]], out: Path,
-             train_and_eval: Callable[[dict[str, Any]], dict[str, Any]]) -> None:
-    """Run every spec whose result file is missing; write ``OUT/<name>.json`` per run."""
-    out.mkdir(parents=True, exist_ok=True)
-    for spec in runs:
-        path = out / f"{spec['name']}.json"
-        if path.exists():
-            print(f"skip {spec['name']} (done)")
-            continue
-        t0 = time.perf_counter()
-        result = train_and_eval(spec)
-        result.update(spec=spec, seconds=time.perf_counter() - t0)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=1))
-        tmp.replace(path)
-        print(f"done {spec['name']} in {result['seconds']:.0f} s", flush=True)
+def report(sweep_dirs: list[Path], *, lqr: bool = True) -> str:
+    """The section 4.1 tables of every sweep directory, as Markdown."""
+    lines: list[str] = []
+    for sweep_dir in sweep_dirs:
+        sweep = load(sweep_dir)
+        groups = [g for g in sweep.groups if g.env == ENV]
+        if not groups:
+            raise ValueError(f"{sweep_dir} has no point on {ENV}")
+        lines += missing_lines(sweep)
+        for group in groups:
+            refs = [lqr_reference(sweep, group.train_noise)] if lqr else []
+            noise = group.train_noise
+            title = f"with noise U(-{noise}, {noise})" if noise else "without noise"
+            lines += [f"### INFADP trained {title}", "", describe(sweep, group), "",
+                      *table(sweep, group, actors=ACTORS, paper=paper, digits=DIGITS,
+                             references=refs), ""]
+    lines += [FOOTNOTE, "", "*Paper: tables 19 and 20 (INFADP, mean ± std); table 17 is the "
+                            "0.2 row. The LQR row is the discounted LQR gain "
+                            "(benchmarks/infadp_lqr.py) under the same protocol.*"]
+    return "\n".join(lines) + "\n"
 
 
-def load_results(out: Path) -> list[dict[str, Any]]:
-    return [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
-
-
-def train_infadp(spec: dict[str, Any]) -> dict[str, Any]:
-    from agents.envs import make_env
-    from agents.evaluate import evaluate_policy
-    from agents.infadp import INFADP, INFADPConfig
-
-    cfg = INFADPConfig(**spec["config"])
-    agent = INFADP(make_env(ENV, spec["train_noise"] or None), spec["actor"],
-                   ACTOR_OPTIONS.get(spec["actor"], {}), cfg, seed=spec["seed"])
-    agent.learn(spec["steps"])
-    w = spec["eval_half_width"]
-    evals = {}
-    for noise in spec["eval_noises"]:
-        res = evaluate_policy(agent.predict, ENV, episodes=spec["episodes"], obs_noise=noise,
-                              seed=spec["eval_seed"],
-                              make_kwargs={"init_low": -w, "init_high": w})
-        evals[str(noise)] = {"return": res.return_mean, "fluctuation": res.fluctuation_mean}
-    return {"evals": evals, "k": agent.lipschitz_stats()}
-
-
-def report(results: list[dict[str, Any]], actors: Sequence[str]) -> str:
-    lines = []
-    for train_noise in sorted({r["spec"]["train_noise"] for r in results}):
-        sub = [r for r in results if r["spec"]["train_noise"] == train_noise]
-        steps = sorted({r["spec"]["steps"] for r in sub})
-        lines.append(f"\n### Trained with noise U(-{train_noise}, {train_noise}) "
-                     f"(steps {steps}, seeds per cell below)\n")
-        for key, digits, col in (("return", 2, 0), ("fluctuation", 3, 1)):
-            lines.append(f"\n{key}: ours IQM [95 % CI]; mean ± std (n seeds) | paper\n")
-            lines.append("| noise | " + " | ".join(actors) + " |")
-            lines.append("|---" * (len(actors) + 1) + "|")
-            for noise in EVAL_NOISES:
-                cells = []
-                for actor in actors:
-                    vals = [r["evals"][str(noise)][key] for r in sub
-                            if r["spec"]["actor"] == actor and str(noise) in r["evals"]]
-                    paper = PAPER.get(noise, {}).get(actor.removesuffix("-env"))
-                    cells.append(f"{fmt_stats(vals, digits)} | paper {paper[col]}"
-                                 if paper else fmt_stats(vals, digits))
-                lines.append(f"| {noise} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--actors", nargs="+", default=list(ACTORS))
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    ap.add_argument("--train-noise", type=float, nargs="+", default=[0.0, 0.2])
-    ap.add_argument("--steps", type=int, default=200_000)
-    ap.add_argument("--episodes", type=int, default=30)
-    ap.add_argument("--eval-seed", type=int, default=10_000)
-    ap.add_argument("--eval-half-width", type=float, default=0.5)
-    ap.add_argument("--config", type=json.loads, default={},
-                    help='INFADPConfig overrides as JSON, e.g. \'{"actor_lr": 1e-4}\'')
-    ap.add_argument("--report", action="store_true", help="only print the tables")
-    args = ap.parse_args()
-    torch.set_num_threads(1)
-    if not args.report:
-        runs = [{"name": f"{a}__n{tn}__s{s}", "actor": a, "seed": s, "train_noise": tn,
-                 "steps": args.steps, "episodes": args.episodes, "eval_seed": args.eval_seed,
-                 "eval_half_width": args.eval_half_width, "eval_noises": list(EVAL_NOISES),
-                 "config": args.config}
-                for tn in args.train_noise for a in args.actors for s in args.seeds]
-        run_grid(runs, args.out, train_infadp)
-    print(report(load_results(args.out), args.actors))
+    ap.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR",
+                    help="sweep directories of paper_4_1.toml / paper_4_1_clean.toml")
+    ap.add_argument("--no-lqr", dest="lqr", action="store_false",
+                    help="leave out the LQR row (otherwise evaluated once and cached)")
+    ap.add_argument("--out", type=Path, help="write the Markdown here (default: stdout)")
+    args = ap.parse_args(argv)
+    try:
+        text = report(args.sweep_dirs, lqr=args.lqr)
+    except ValueError as exc:
+        ap.exit(2, f"{ap.prog}: error: {exc}\n")
+    if args.out:
+        args.out.write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,46 +1,52 @@
-"""Paper section 4.2 (tables 2, 11, 12): SPIL x actors x seeds on both vehicle tasks, and MPC.
+"""Paper section 4.2 (tables 2, 11, 12): SPIL on the vehicle tasks, and MPC, in the paper's layout.
 
-Each run trains SPIL (paper table 10) with one actor and one seed on the sine or the double
-lane change, with the training noise of figures 6/7 (U(-0.002, 0.002) unless ``--train-noise``),
-for 25000 iterations (200000 env steps: "the network weights at 25000 training iterations"),
-then evaluates the deterministic policy at the noise levels of tables 11/12. MPC (horizon 10,
-``agents.mpc``) is evaluated noise-free from the same starts, as in the paper. Results go to
-``OUT/<run>.json`` one run at a time (finished runs are skipped on restart); ``--report``
-prints the tables::
+The grid runs through the sweep runner (``benchmarks/sweeps/paper_4_2.toml``: SPIL, table 10,
+trained with U(-0.002, 0.002), evaluated from starts on the reference); this script adds what
+is specific to the paper::
 
-    python benchmarks/paper_4_2.py --out runs/paper42                # the full grid + MPC
-    python benchmarks/paper_4_2.py --out runs/paper42 --report       # the tables
+    python -m agents.sweep benchmarks/sweeps/paper_4_2.toml --workers 2
+    python benchmarks/paper_4_2.py mpc runs/sweeps/paper_4_2      # the MPC row (resumable)
+    python benchmarks/paper_4_2.py table runs/sweeps/paper_4_2    # the tables (Markdown)
 
-Evaluation starts on the reference (zero start errors, random t0) by default: the paper's
-"total average return" (about -0.06 on the sine) has the scale of an episode return from
-there (MPC: -0.0595, ``benchmarks/mpc_vehicle.py``), not from the env's training starts
-(errors up to 1 m); ``--eval-init-errors`` changes it. Scores per run, means over its
-evaluation episodes: the episode return (sum of the rewards of one 200-step episode), the mean
-reward per step (return / length) and the action fluctuation ratio (eq. 3, rad).
-IQM with a 95 % bootstrap CI and mean +- std are over seeds.
+``mpc`` evaluates MPC (horizon 10, ``agents.mpc``) from the true state, noise-free (the paper's
+MPC had no observation noise), with the sweep's evaluation protocol (episodes, seeds, start
+distribution), one episode at a time into ``SWEEP_DIR/references/mpc__<env>.json``: a rerun
+continues after the last finished episode. Before the sweep has started (no
+``SWEEP_DIR/sweep.json``), ``--spec`` gives the protocol. ``table`` prints one table per task:
+rows = (noise level, actor), our IQM [95 % CI] and mean ± std over seeds (``agents.stats``, as
+``agents.report``) beside the paper's mean ± std, and the MPC row when it exists (partial: with
+the episodes done so far). Scores per run: means over its evaluation episodes of the episode
+return (sum of the rewards of one 200-step episode) and of the fluctuation ratio (eq. 3, rad).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from paper_4_1 import fmt_stats, load_results, run_grid
+from paper_tables import (
+    FOOTNOTE,
+    Reference,
+    describe,
+    load,
+    missing_lines,
+    protocol_args,
+    read_reference,
+    reference_path,
+    table,
+    write_reference,
+)
 
 IDS = {"sine": "SmoothGym/VehicleSine-v0", "double_line": "SmoothGym/VehicleDoubleLine-v0"}
-ACTORS = ("mlp", "lipsnet-l", "lipsnet-g")
-EVAL_NOISES = (1e-4, 5e-4, 1e-3, 5e-3, 1e-2)  # tables 11 and 12
-#: Table 10's LipsNet settings (K_init 5, lambda 1e-3).
-ACTOR_OPTIONS: dict[str, dict[str, Any]] = {
-    "mlp": {}, "lipsnet-g": {"k_init": 5.0, "penalty": 1e-3},
-    "lipsnet-l": {"k_init": 5.0, "penalty": 1e-3},
-    "lipsnet-g-env": {"k_init": 5.0, "penalty": 1e-3},
-    "lipsnet-l-env": {"k_init": 5.0, "penalty": 1e-3},
-}
+TASKS = {v: k for k, v in IDS.items()}
+ACTORS = ("mlp", "lipsnet-l-env", "lipsnet-g-env")  # the paper's column order
+DIGITS = {"return": 4, "fluctuation": 4}
 #: Paper tables 11 / 12 (SPIL, mean +- std): task -> noise -> actor -> (return, fluctuation).
 PAPER = {
     "sine": {
@@ -80,123 +86,199 @@ PAPER = {
 }
 
 
-def _score(res: Any) -> dict[str, float]:
-    per_step = [r / n for r, n in zip(res.returns, res.lengths, strict=True)]
-    return {"return": res.return_mean, "reward_per_step": float(np.mean(per_step)),
-            "fluctuation": res.fluctuation_mean}
+def paper_for(env: str) -> Callable[[str, float | None], tuple[str, str] | None]:
+    task = PAPER.get(TASKS.get(env, ""), {})
+    return lambda actor, noise: task.get(noise, {}).get(actor) if noise is not None else None
 
 
-def train_and_eval(spec: dict[str, Any]) -> dict[str, Any]:
-    from agents.envs import make_env
-    from agents.evaluate import evaluate_policy
-
-    env_id = IDS[spec["task"]]
-    if spec["actor"] == "mpc":
-        return {"evals": {"0": _score(evaluate_mpc(spec))}}
-    from agents.spil import SPIL, SPILConfig
-
-    agent = SPIL(make_env(env_id, spec["train_noise"] or None), spec["actor"],
-                 ACTOR_OPTIONS.get(spec["actor"], {}), SPILConfig(**spec["config"]),
-                 seed=spec["seed"])
-    agent.learn(spec["steps"])
-    kw = {"init_errors": tuple(spec["eval_init_errors"])}
-    evals = {str(noise): _score(evaluate_policy(agent.predict, env_id,
-                                                episodes=spec["episodes"], obs_noise=noise,
-                                                seed=spec["eval_seed"], make_kwargs=kw))
-             for noise in spec["eval_noises"]}
-    return {"evals": evals, "k": agent.lipschitz_stats(),
-            "p_hat": agent.p_hat, "multiplier": agent.multiplier.value}
+# -- MPC ----------------------------------------------------------------------------------------
 
 
-def evaluate_mpc(spec: dict[str, Any]) -> Any:
-    """MPC from the true state, noise-free, on the evaluation seeds (an EvalResult)."""
+def evaluate_mpc(env_id: str, *, episodes: int, seed: int,
+                 env_kwargs: dict[str, Any] | None = None, config: Any = None,
+                 result: Any = None, on_episode: Callable[[Any], None] | None = None) -> Any:
+    """MPC from the true state, noise-free, on episodes ``seed + i`` (an EvalResult).
+
+    ``result`` holds episodes already done (they are not run again: episode ``i`` starts from
+    ``reset(seed=seed + i)`` and the warm start is reset per episode, so episodes are
+    independent); ``on_episode(result)`` is called after each new one.
+    """
     from agents.envs import make_env
     from agents.evaluate import EvalResult
     from agents.mpc import MPC, MPCConfig
     from smoothgym.dynamics.models import model_for_env
 
-    env = make_env(IDS[spec["task"]],
-                   make_kwargs={"init_errors": tuple(spec["eval_init_errors"])})
+    env = make_env(env_id, make_kwargs=env_kwargs)
     model = model_for_env(env)
-    mpc = MPC(model, MPCConfig())
-    result = EvalResult()
-    for i in range(spec["episodes"]):
-        obs, info = env.reset(seed=spec["eval_seed"] + i)
-        mpc.reset()
-        total, length = 0.0, 0
-        while True:
-            a = mpc.act(model.state_from_env(obs, info)).astype(np.float32)
-            obs, r, term, trunc, info = env.step(a)
-            total, length = total + float(r), length + 1
-            if term or trunc:
-                break
-        result.returns.append(total)
-        result.lengths.append(length)
-        result.fluctuations.append(float(info["smoothness"]["fluctuation"]))
+    mpc = MPC(model, config or MPCConfig())
+    result = result if result is not None else EvalResult()
+    try:
+        for i in range(len(result.returns), episodes):
+            obs, info = env.reset(seed=seed + i)
+            mpc.reset()
+            total, length = 0.0, 0
+            while True:
+                a = mpc.act(model.state_from_env(obs, info)).astype(np.float32)
+                obs, r, term, trunc, info = env.step(a)
+                total, length = total + float(r), length + 1
+                if term or trunc:
+                    break
+            result.returns.append(total)
+            result.lengths.append(length)
+            result.fluctuations.append(float(info["smoothness"]["fluctuation"]))
+            if on_episode is not None:
+                on_episode(result)
+    finally:
+        env.close()
     return result
 
 
-def report(results: list[dict[str, Any]], actors: list[str]) -> str:
-    lines = []
-    for task in IDS:
-        sub = [r for r in results if r["spec"]["task"] == task]
-        if not sub:
-            continue
-        steps = sorted({r["spec"]["steps"] for r in sub if r["spec"]["actor"] != "mpc"})
-        lines.append(f"\n### {task} (SPIL steps {steps})\n")
-        for key, digits, col in (("return", 4, 0), ("reward_per_step", 6, None),
-                                 ("fluctuation", 4, 1)):
-            lines.append(f"\n{key}: ours IQM [95 % CI]; mean ± std (n seeds) | paper\n")
-            lines.append("| noise | " + " | ".join(actors) + " |")
-            lines.append("|---" * (len(actors) + 1) + "|")
-            for noise in EVAL_NOISES:
-                cells = []
-                for actor in actors:
-                    vals = [r["evals"][str(noise)][key] for r in sub
-                            if r["spec"]["actor"] == actor and str(noise) in r["evals"]]
-                    paper = PAPER[task].get(noise, {}).get(actor.removesuffix("-env"))
-                    cells.append(f"{fmt_stats(vals, digits)} | paper {paper[col]}"
-                                 if paper and col is not None else fmt_stats(vals, digits))
-                lines.append(f"| {noise:g} | " + " | ".join(cells) + " |")
-            mpc = [r["evals"]["0"][key] for r in sub if r["spec"]["actor"] == "mpc"]
-            if mpc:
-                lines.append(f"\nMPC (noise-free, {len(mpc)} evaluation set): "
-                             f"{fmt_stats(mpc, digits)}")
-    return "\n".join(lines)
+def mpc_protocol(protocol: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+    """(episodes, identity) of the MPC row under an [eval] protocol: the identity (seeds,
+    start distribution) says which episodes are the same; the episode count how many."""
+    args = protocol_args(protocol)
+    return args.episodes, {"seed": args.seed, "env_kwargs": args.env_kwargs or {}}
 
 
-def main() -> None:
+def _cached_mpc(path: Path, identity: dict[str, Any], config: dict[str, Any] | None) -> Any:
+    """The episodes already in ``path`` for this identity and MPC config (any config if None),
+    as an EvalResult, or None."""
+    from agents.evaluate import EvalResult
+
+    cached = read_reference(path)
+    if cached is None or cached.get("protocol") != identity or \
+            (config is not None and cached.get("config") != config):
+        return None
+    done = cached["results"]["0"]
+    return EvalResult(list(done["returns"]), list(done["fluctuations"]), list(done["lengths"]))
+
+
+def run_mpc(sweep_dir: Path, protocols: dict[str, dict[str, Any]], envs: list[str],
+            config: Any = None, echo: Callable[[str], None] = print) -> None:
+    """Evaluate MPC on ``envs`` into ``SWEEP_DIR/references/``, resuming finished episodes."""
+    from agents.mpc import MPCConfig
+
+    for env in envs:
+        _run_mpc_env(sweep_dir, env, protocols[env], config or MPCConfig(), echo)
+
+
+def _run_mpc_env(sweep_dir: Path, env: str, protocol: dict[str, Any], config: Any,
+                 echo: Callable[[str], None]) -> None:
+    from agents.evaluate import EvalResult
+
+    episodes, identity = mpc_protocol(protocol)
+    path = reference_path(sweep_dir, "mpc", env)
+    result = _cached_mpc(path, identity, config.to_dict())
+    if result is None:
+        if path.exists():
+            echo(f"{path}: other seeds, starts or MPC settings: starting again")
+        result = EvalResult()
+    if len(result.returns) >= episodes:
+        echo(f"MPC on {env}: {episodes} episodes done ({path})")
+        return
+    t0 = time.perf_counter()
+
+    def save(res: Any) -> None:
+        write_reference(path, {"controller": "mpc", "config": config.to_dict(), "env": env,
+                               "protocol": identity, "results": {"0": res.to_dict()}})
+        echo(f"MPC on {env}: episode {len(res.returns)}/{episodes} return "
+             f"{res.returns[-1]:.4f} fluctuation {res.fluctuations[-1]:.4f} "
+             f"({time.perf_counter() - t0:.0f} s)")
+
+    evaluate_mpc(env, episodes=episodes, seed=identity["seed"],
+                 env_kwargs=identity["env_kwargs"], config=config, result=result,
+                 on_episode=save)
+
+
+def mpc_reference(sweep_dir: Path, env: str, protocol: dict[str, Any]) -> Reference | None:
+    """The MPC row under the sweep's protocol: its first ``episodes`` episodes, or those done
+    so far (None before the first)."""
+    from agents.evaluate import EvalResult
+
+    episodes, identity = mpc_protocol(protocol)
+    path = reference_path(sweep_dir, "mpc", env)
+    done = _cached_mpc(path, identity, None)
+    if done is None or not done.returns:
+        return None
+    n = min(episodes, len(done.returns))
+    result = EvalResult(done.returns[:n], done.fluctuations[:n], done.lengths[:n])
+    horizon = (read_reference(path) or {}).get("config", {}).get("horizon")
+    so_far = "" if n == episodes else f"; {n} of {episodes} episodes so far"
+    return Reference(f"MPC (H={horizon}, noise-free{so_far})", {"0": result.to_dict()})
+
+
+# -- tables -------------------------------------------------------------------------------------
+
+
+def report(sweep_dirs: list[Path]) -> str:
+    """The section 4.2 tables of every sweep directory, as Markdown."""
+    lines: list[str] = []
+    for sweep_dir in sweep_dirs:
+        sweep = load(sweep_dir)
+        groups = [g for g in sweep.groups if g.env in TASKS]
+        if not groups:
+            raise ValueError(f"{sweep_dir} has no point on {' or '.join(IDS.values())}")
+        lines += missing_lines(sweep)
+        for group in groups:
+            mpc = mpc_reference(sweep.path, group.env, sweep.protocol[group.env])
+            noise = group.train_noise
+            trained = f"with noise U(-{noise}, {noise})" if noise else "without noise"
+            lines += [f"### SPIL on {group.env} ({TASKS[group.env]}), trained {trained}", "",
+                      describe(sweep, group), "",
+                      *table(sweep, group, actors=ACTORS, paper=paper_for(group.env),
+                             digits=DIGITS, references=[mpc] if mpc else []), ""]
+    lines += [FOOTNOTE, "", "*Paper: tables 11 and 12 (SPIL, mean ± std; table 2 repeats "
+                            "some fluctuation cells). MPC: horizon 10 from the true state, "
+                            "noise-free, the same evaluation starts (benchmarks/paper_4_2.py "
+                            "mpc).*"]
+    return "\n".join(lines) + "\n"
+
+
+def _protocols(sweep_dir: Path, spec: Path | None) -> dict[str, dict[str, Any]]:
+    """env -> [eval] protocol, from the sweep directory, else from ``--spec``."""
+    from agents.sweep import SWEEP_FILE, load_spec
+
+    if spec is not None:
+        return {p.env: p.eval for p in load_spec(spec).points}
+    path = sweep_dir / SWEEP_FILE
+    if not path.is_file():
+        raise ValueError(f"{sweep_dir} holds no sweep yet ({SWEEP_FILE} missing): start the "
+                         f"sweep first, or give --spec benchmarks/sweeps/paper_4_2.toml")
+    return {p["env"]: p["eval"] for p in json.loads(path.read_text())["points"]}
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--tasks", nargs="+", choices=sorted(IDS), default=list(IDS))
-    ap.add_argument("--actors", nargs="+", default=list(ACTORS))
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--train-noise", type=float, default=0.002)
-    ap.add_argument("--steps", type=int, default=200_000)
-    ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--eval-seed", type=int, default=10_000)
-    ap.add_argument("--eval-init-errors", type=float, nargs=4, default=[0.0, 0.0, 0.0, 0.0],
-                    metavar=("DRHO", "DALPHA", "V", "W"),
-                    help="half-widths of the evaluation start errors (0: on the reference)")
-    ap.add_argument("--no-mpc", action="store_true")
-    ap.add_argument("--config", type=json.loads, default={},
-                    help="SPILConfig overrides as JSON")
-    ap.add_argument("--report", action="store_true", help="only print the tables")
-    args = ap.parse_args()
-    torch.set_num_threads(1)
-    if not args.report:
-        common = {"episodes": args.episodes, "eval_seed": args.eval_seed,
-                  "train_noise": args.train_noise, "eval_noises": list(EVAL_NOISES),
-                  "steps": args.steps, "config": args.config,
-                  "eval_init_errors": args.eval_init_errors}
-        runs = [{"name": f"{t}__{a}__s{s}", "task": t, "actor": a, "seed": s, **common}
-                for t in args.tasks for a in args.actors for s in args.seeds]
-        if not args.no_mpc:
-            runs += [{"name": f"{t}__mpc", "task": t, "actor": "mpc", "seed": 0, **common}
-                     for t in args.tasks]
-        run_grid(runs, args.out, train_and_eval)
-    print(report(load_results(args.out), args.actors))
+    sub = ap.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("table", help="print the paper-format tables of sweep directories")
+    t.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
+    t.add_argument("--out", type=Path, help="write the Markdown here (default: stdout)")
+    m = sub.add_parser("mpc", help="evaluate MPC with a sweep's protocol (resumable)")
+    m.add_argument("sweep_dir", type=Path, metavar="SWEEP_DIR")
+    m.add_argument("--spec", type=Path, help="take the protocol from this spec (before the "
+                                             "sweep has written SWEEP_DIR/sweep.json)")
+    m.add_argument("--tasks", nargs="+", choices=sorted(IDS), default=list(IDS))
+    args = ap.parse_args(argv)
+    try:
+        if args.command == "mpc":
+            import torch
+
+            torch.set_num_threads(1)
+            protocols = _protocols(args.sweep_dir, args.spec)
+            envs = [IDS[t] for t in args.tasks if IDS[t] in protocols]
+            if not envs:
+                raise ValueError(f"the sweep has none of the tasks {args.tasks}")
+            run_mpc(args.sweep_dir, protocols, envs)
+            return 0
+        text = report(args.sweep_dirs)
+    except ValueError as exc:
+        ap.exit(2, f"{ap.prog}: error: {exc}\n")
+    if args.out:
+        args.out.write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -8,10 +8,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import tomllib
 
-from agents import sweep
+from agents import stats, sweep
 from agents.evaluate import evaluate_policy, load_policy
 from agents.report import load_sweep
 from agents.train import resolve_run_config
@@ -174,3 +175,173 @@ def test_a_tiny_infadp_sweep_runs_end_to_end(infadp_sweep: Path) -> None:
     data = load_sweep(infadp_sweep)
     assert not data.missing and data.rows == ["mlp", "lipsnet-l-env"]
     assert len(data.sample(DI, "0.1", "lipsnet-l-env", "return")) == 1
+
+
+# -- the paper-format tables --------------------------------------------------------------------
+
+
+@pytest.fixture
+def scripts(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """benchmarks/paper_4_1.py and paper_4_2.py as modules (they import their neighbours)."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    return importlib.import_module("paper_4_1"), importlib.import_module("paper_4_2")
+
+
+def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
+                    protocol: dict[str, Any], train_noise: float, rng: np.random.Generator,
+                    skip: tuple[str, int] | None = None) -> dict[tuple[str, str, str], list]:
+    """A sweep directory as agents.sweep writes it, with random scores; returns them as
+    ``{(actor, noise label, metric): [score per seed]}``."""
+    points, scores = [], {}
+    labels = [f"{x:g}" for x in protocol["obs_noise"]]
+    for actor in actors:
+        for seed in range(seeds):
+            name = f"{env.split('/')[-1]}__{actor}__s{seed}__0123456789"
+            points.append({"index": len(points), "name": name, "key": "0123456789",
+                           "env": env, "label": actor, "seed": seed,
+                           "axes": {"actor": actor, "seed": seed},
+                           "options": {"env": env, "algo": "spil", "actor": actor,
+                                       "seed": seed, "obs_noise": train_noise,
+                                       "total_steps": 1000},
+                           "eval": protocol})
+            run_dir = root / name
+            run_dir.mkdir(parents=True)
+            if skip == (actor, seed):  # a point that has not finished
+                (run_dir / "status.json").write_text(json.dumps({"state": "running"}))
+                continue
+            results = {}
+            for label in labels:
+                r, f = float(rng.normal(-1, 0.3)), float(rng.uniform(0.01, 0.2))
+                results[label] = {"return_mean": r, "fluctuation_mean": f}
+                scores.setdefault((actor, label, "return"), []).append(r)
+                scores.setdefault((actor, label, "fluctuation"), []).append(f)
+            (run_dir / "sweep_eval.json").write_text(json.dumps(
+                {"protocol": protocol, "episodes": protocol["episodes"], "results": results}))
+    (root / "sweep.json").write_text(json.dumps({"name": root.name, "baseline": "mlp",
+                                                 "points": points}))
+    return scores
+
+
+def rows(markdown: str) -> dict[tuple[str, str], list[str]]:
+    """Table rows by (noise, actor): the cells after those two."""
+    out = {}
+    for line in markdown.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 9 and cells[0] not in ("noise", "---"):
+            out[(cells[0], cells[1])] = cells[2:]
+    return out
+
+
+def test_4_1_table_is_agents_stats_beside_the_paper(scripts: Any, tmp_path: Path) -> None:
+    paper_4_1, _ = scripts
+    protocol = {"episodes": 2, "obs_noise": [0.01, 0.2], "seed": 10000,
+                "env_kwargs": {"init_low": -0.5, "init_high": 0.5}}
+    actors = ["mlp", "mlp-sn", "lipsnet-g-env", "lipsnet-l-env"]
+    scores = synthetic_sweep(tmp_path / "s41", DI, actors, 5, protocol, 0.2,
+                             np.random.default_rng(0), skip=("mlp-sn", 4))
+    text = paper_4_1.report([tmp_path / "s41"])
+    got = rows(text)
+    assert "1 of 20 runs have no result yet (1 running)" in text
+    assert "trained with noise U(-0.2, 0.2)" in text
+    for actor in actors:
+        for noise in ("0.01", "0.2"):
+            cells = got[(noise, actor)]
+            ret, flu = scores[(actor, noise, "return")], scores[(actor, noise, "fluctuation")]
+            assert cells[0] == str(len(ret)) == ("4" if actor == "mlp-sn" else "5")
+            # IQM by hand: floor(n / 4) = 1 score cut from each end, both for n = 4 and 5
+            for values, (iqm_cell, mean_cell, paper_cell), digits, col in (
+                    (ret, cells[1:4], 2, 0), (flu, cells[4:7], 3, 1)):
+                v = np.sort(values)
+                assert iqm_cell.startswith(f"{v[1:-1].mean():.{digits}f} [")
+                _, low, high = stats.iqm_ci(values)
+                assert iqm_cell == f"{v[1:-1].mean():.{digits}f} [{low:.{digits}f}, " \
+                                   f"{high:.{digits}f}]"
+                assert mean_cell == f"{np.mean(values):.{digits}f} ± " \
+                                    f"{np.std(values):.{digits}f}"
+                key = actor.removesuffix("-env")
+                assert paper_cell == paper_4_1.PAPER[float(noise)][key][col]
+    # the LQR row: the LQR gain under the same protocol, cached beside the points
+    from infadp_lqr import lqr_gain
+
+    gain = lqr_gain()
+    for noise in (0.01, 0.2):
+        lqr = evaluate_policy(lambda o: -(gain @ o.astype(np.float64)), DI, episodes=2,
+                              obs_noise=noise, seed=10000, make_kwargs=protocol["env_kwargs"])
+        cells = got[(f"{noise:g}", "LQR")]
+        assert cells[0] == "2 ep." and cells[3] == "-"
+        assert cells[2] == f"{lqr.return_mean:.2f} ± {lqr.return_std:.2f}"
+        assert cells[5] == f"{lqr.fluctuation_mean:.3f} ± {lqr.fluctuation_std:.3f}"
+    cache = tmp_path / "s41" / "references" / "lqr__DoubleIntegrator-v0.json"
+    before = cache.stat().st_mtime_ns
+    assert paper_4_1.report([tmp_path / "s41"]) == text and cache.stat().st_mtime_ns == before
+
+
+def test_4_1_table_of_the_tiny_infadp_sweep(scripts: Any, infadp_sweep: Path) -> None:
+    paper_4_1, _ = scripts
+    data = load_sweep(infadp_sweep)
+    got = rows(paper_4_1.report([infadp_sweep], lqr=False))
+    for actor in ("mlp", "lipsnet-l-env"):
+        for noise in ("0", "0.1"):
+            (value,) = data.sample(DI, noise, actor, "return")  # one seed: no interval
+            assert got[(noise, actor)][:3] == ["1", f"{value:.2f} [n/a]",
+                                               f"{value:.2f} ± 0.00"]
+    assert got[("0.1", "mlp")][3] == paper_4_1.PAPER[0.1]["mlp"][0]
+    assert got[("0", "mlp")][3] == "-"  # the paper has no noise-free column
+
+
+def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None:
+    _, paper_4_2 = scripts
+    from agents.mpc import MPCConfig
+
+    env = "SmoothGym/VehicleSine-v0"
+    starts = {"init_errors": [0, 0, 0, 0], "max_episode_steps": 3}  # 3-step episodes
+    protocol = {"episodes": 3, "obs_noise": [1e-4, 1e-2], "seed": 10000, "env_kwargs": starts}
+    actors = ["mlp", "lipsnet-l-env", "lipsnet-g-env"]
+    scores = synthetic_sweep(tmp_path / "s42", env, actors, 3, protocol, 0.002,
+                             np.random.default_rng(1))
+    tiny = MPCConfig(horizon=2, iterations=2)
+    said: list[str] = []
+    # two episodes first, then the third only
+    paper_4_2.run_mpc(tmp_path / "s42", {env: {**protocol, "episodes": 2}}, [env], tiny,
+                      said.append)
+    first = json.loads((tmp_path / "s42" / "references" / "mpc__VehicleSine-v0.json")
+                       .read_text())["results"]["0"]
+    paper_4_2.run_mpc(tmp_path / "s42", {env: protocol}, [env], tiny, said.append)
+    paper_4_2.run_mpc(tmp_path / "s42", {env: protocol}, [env], tiny, said.append)
+    assert [s.split(" return")[0] for s in said] == [
+        f"MPC on {env}: episode 1/2", f"MPC on {env}: episode 2/2",
+        f"MPC on {env}: episode 3/3", f"MPC on {env}: 3 episodes done "
+        f"({tmp_path / 's42' / 'references' / 'mpc__VehicleSine-v0.json'})"]
+    whole = paper_4_2.evaluate_mpc(env, episodes=3, seed=10000, env_kwargs=starts, config=tiny)
+    mpc = json.loads((tmp_path / "s42" / "references" / "mpc__VehicleSine-v0.json")
+                     .read_text())["results"]["0"]
+    assert mpc["returns"][:2] == first["returns"] and mpc["returns"] == whole.returns
+    assert mpc["lengths"] == [3, 3, 3]
+
+    got = rows(paper_4_2.report([tmp_path / "s42"]))
+    for actor in actors:
+        for noise in ("0.0001", "0.01"):
+            cells = got[(noise, actor)]
+            ret = scores[(actor, noise, "return")]
+            # 3 seeds: the IQM trims nothing, it is the mean
+            _, low, high = stats.iqm_ci(ret)
+            assert cells[:3] == ["3", f"{np.mean(ret):.4f} [{low:.4f}, {high:.4f}]",
+                                 f"{np.mean(ret):.4f} ± {np.std(ret):.4f}"]
+            paper = paper_4_2.PAPER["sine"][float(noise)][actor.removesuffix("-env")]
+            assert (cells[3], cells[6]) == paper
+    mpc_row = got[("0", "MPC (H=2, noise-free)")]
+    assert mpc_row[0] == "3 ep." and mpc_row[2] == \
+        f"{np.mean(whole.returns):.4f} ± {np.std(whole.returns):.4f}"
+
+
+def test_table_scripts_reject_a_directory_without_a_sweep(scripts: Any, tmp_path: Path,
+                                                          capsys: Any) -> None:
+    paper_4_1, paper_4_2 = scripts
+    for main, argv in ((paper_4_1.main, [str(tmp_path)]),
+                       (paper_4_2.main, ["table", str(tmp_path)]),
+                       (paper_4_2.main, ["mpc", str(tmp_path)])):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2 and "sweep" in capsys.readouterr().err

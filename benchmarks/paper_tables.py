@@ -1,0 +1,224 @@
+"""The paper's result tables from sweep directories: shared by ``paper_4_1.py`` and
+``paper_4_2.py``.
+
+A sweep directory (``agents.sweep``) is read with ``agents.report.load_sweep``; each cell's
+scores over seeds are summarised by ``agents.stats.summarize`` (the interquartile mean with its
+95 % percentile-bootstrap CI, and mean ± std), exactly as ``agents.report`` does. What is
+specific to the paper's tables lives here: one table per env and training noise, rows = (noise
+level, actor), our numbers beside the paper's mean ± std, and reference controllers (LQR, MPC)
+evaluated with the sweep's own evaluation protocol, cached as JSON under
+``SWEEP_DIR/references/`` (outside the points' directories, which the sweep owns).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agents import stats
+from agents.report import SWEEP_FILE, SweepData, load_sweep
+
+REFERENCES = "references"
+#: Display names of the paper's actors; an ``-env`` actor is the same LipsNet in env units.
+PAPER_NAMES = {"mlp": "MLP", "mlp-sn": "MLP-SN", "lipsnet-g": "LipsNet-G",
+               "lipsnet-l": "LipsNet-L"}
+
+
+def paper_actor(actor: str) -> str:
+    """The paper's key for one of our actors (``lipsnet-l-env`` -> ``lipsnet-l``)."""
+    return actor.removesuffix("-env")
+
+
+def noise_value(label: str) -> float | None:
+    """The number of a noise label of the evaluation JSON (``"0.0001"``), else None."""
+    try:
+        return float(label)
+    except ValueError:
+        return None
+
+
+# -- the sweep ----------------------------------------------------------------------------------
+
+
+@dataclass
+class Group:
+    """The points of one sweep directory on one env with one training noise."""
+
+    env: str
+    train_noise: Any
+    actors: dict[str, str] = field(default_factory=dict)  # actor -> the report row (label)
+    steps: set[int] = field(default_factory=set)
+    seeds: set[int] = field(default_factory=set)
+
+
+@dataclass
+class Sweep:
+    """A sweep directory's scores (``agents.report``) and what the paper's tables index."""
+
+    path: Path
+    data: SweepData
+    groups: list[Group]
+    protocol: dict[str, dict[str, Any]]  # env -> the [eval] protocol of its points
+
+    def summary(self, group: Group, actor: str, noise: str,
+                metric: str) -> stats.Summary | None:
+        sample = self.data.sample(group.env, noise, group.actors[actor], metric)
+        return stats.summarize(sample) if sample else None
+
+
+def load(sweep_dir: str | Path) -> Sweep:
+    """Read a (finished or partial) sweep directory; ValueError if it holds no sweep or its
+    rows are not one per (env, training noise, actor)."""
+    sweep_dir = Path(sweep_dir)
+    data = load_sweep(sweep_dir)  # ValueError naming the directory if there is no sweep
+    points = json.loads((sweep_dir / SWEEP_FILE).read_text())["points"]
+    groups: dict[tuple[str, str], Group] = {}
+    protocol: dict[str, dict[str, Any]] = {}
+    for p in points:
+        opts = p["options"]
+        train_noise = opts.get("obs_noise", 0)
+        key = (p["env"], json.dumps(train_noise))
+        g = groups.setdefault(key, Group(p["env"], train_noise))
+        actor = str(opts.get("actor", "mlp"))
+        if g.actors.setdefault(actor, p["label"]) != p["label"]:
+            raise ValueError(
+                f"{sweep_dir}: rows {g.actors[actor]!r} and {p['label']!r} are both actor "
+                f"{actor} with training noise {train_noise} on {p['env']}; the paper's tables "
+                f"take one row per actor (use a sweep that varies only actor, seed, env and "
+                f"obs_noise)")
+        g.steps.add(int(opts.get("total_steps", 0)))
+        g.seeds.add(int(p["seed"]))
+        protocol.setdefault(p["env"], p["eval"])
+    return Sweep(sweep_dir, data, list(groups.values()), protocol)
+
+
+def protocol_args(protocol: Mapping[str, Any]) -> argparse.Namespace:
+    """An [eval] protocol as ``agents.evaluate`` parses it (the sweep's own flag mapping)."""
+    from agents.evaluate import build_parser
+    from agents.sweep import EvalFlags
+
+    return build_parser().parse_args(["RUN_DIR", *EvalFlags().protocol_argv(protocol)])
+
+
+# -- reference controllers ----------------------------------------------------------------------
+
+
+def reference_path(sweep_dir: Path, name: str, env: str) -> Path:
+    return sweep_dir / REFERENCES / f"{name}__{env.split('/')[-1]}.json"
+
+
+def read_reference(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_reference(path: Path, payload: Mapping[str, Any]) -> None:
+    from agents.checkpoint import atomic_json_save
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_json_save(dict(payload), path)
+
+
+# -- Markdown -----------------------------------------------------------------------------------
+
+METRICS = (("return", "return"), ("fluctuation", "fluct."))
+
+
+def fmt_iqm(s: stats.Summary | None, digits: int) -> str:
+    if s is None:
+        return "-"
+    ci = f" [{s.ci_low:.{digits}f}, {s.ci_high:.{digits}f}]" if math.isfinite(s.ci_low) \
+        else " [n/a]"
+    return f"{s.iqm:.{digits}f}{ci}"
+
+
+def fmt_mean(mean: float, std: float, digits: int) -> str:
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+@dataclass
+class Reference:
+    """A reference controller's row: one deterministic policy, no seeds."""
+
+    name: str
+    results: dict[str, dict[str, Any]]  # noise label -> agents.evaluate's per-level dict
+    note: str = ""
+
+
+def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
+          paper: Callable[[str, float | None], tuple[str, str] | None],
+          digits: Mapping[str, int], references: Sequence[Reference] = ()) -> list[str]:
+    """One paper-format table (Markdown lines): rows (noise, actor), ours beside the paper's.
+
+    ``paper(actor, noise)`` gives the paper's (return, fluctuation) strings or None.
+    """
+    data = sweep.data
+    present = [a for a in actors if a in group.actors] + \
+        [a for a in group.actors if a not in actors]
+    head = "| noise | actor | n |" + "".join(
+        f" {short} IQM [95 % CI] | {short} mean ± std | paper {short} |"
+        for _, short in METRICS)
+    lines = [head, "|---" * (3 + 3 * len(METRICS)) + "|"]
+
+    def reference_row(ref: Reference, noise: str) -> str:
+        r = ref.results[noise]
+        cells = [f"| {noise} | {ref.name} | {r['episodes']} ep. |"]
+        for metric, _ in METRICS:
+            ours = fmt_mean(r[f"{metric}_mean"], r[f"{metric}_std"], digits[metric])
+            cells.append(f" - | {ours} | - |")
+        return "".join(cells)
+
+    levels = data.noise.get(group.env, [])
+    lines += [reference_row(ref, noise) for ref in references for noise in ref.results
+              if noise not in levels]  # e.g. the noise-free MPC
+    for noise in levels:
+        for actor in present:
+            sums = {m: sweep.summary(group, actor, noise, m) for m, _ in METRICS}
+            n = max((s.n for s in sums.values() if s is not None), default=0)
+            cells = [f"| {noise} | {actor} | {n} |"]
+            theirs = paper(paper_actor(actor), noise_value(noise))
+            for i, (metric, _) in enumerate(METRICS):
+                s = sums[metric]
+                ours = fmt_mean(s.mean, s.std, digits[metric]) if s else "-"
+                cells.append(f" {fmt_iqm(s, digits[metric])} | {ours} | "
+                             f"{theirs[i] if theirs else '-'} |")
+            lines.append("".join(cells))
+        lines += [reference_row(ref, noise) for ref in references if noise in ref.results]
+    return lines
+
+
+def describe(sweep: Sweep, group: Group) -> str:
+    """What a table is: the sweep, env, training noise, budget, seeds and evaluation."""
+    p = sweep.protocol.get(group.env, {})
+    steps = ", ".join(f"{s:,}" for s in sorted(group.steps))
+    kwargs = f", env kwargs `{json.dumps(p['env_kwargs'])}`" if p.get("env_kwargs") else ""
+    return (f"`{sweep.path}` ({sweep.data.name}), {group.env}, training noise "
+            f"{group.train_noise}, {steps} env steps, seeds {sorted(group.seeds)}; evaluation: "
+            f"{p.get('episodes', '?')} episodes per noise level, seeds {p.get('seed', '?')}.."
+            f"{kwargs}")
+
+
+FOOTNOTE = ("*Ours: each run's mean over its evaluation episodes, then over seeds (n): the "
+            "interquartile mean with its 95 % percentile bootstrap CI (agents.stats, as "
+            "agents.report) and mean ± std (population) for comparison with the paper's mean "
+            "± std. A reference controller is one deterministic policy: its cells are mean ± "
+            "std over its evaluation episodes (n = episodes).*")
+
+
+def missing_lines(sweep: Sweep) -> list[str]:
+    if not sweep.data.missing:
+        return []
+    states: dict[str, int] = {}
+    for why in sweep.data.missing.values():
+        states[why.split(":")[0]] = states.get(why.split(":")[0], 0) + 1
+    shown = ", ".join(f"{n} {s}" for s, n in sorted(states.items()))
+    return [f"{len(sweep.data.missing)} of {sum(len(v) for v in sweep.data.run_dirs.values())} "
+            f"runs have no result yet ({shown}): left out.", ""]
