@@ -10,13 +10,15 @@ is specific to the paper::
 
 ``mpc`` evaluates MPC (horizon 10, ``agents.mpc``) from the true state, noise-free (the paper's
 MPC had no observation noise), with the sweep's evaluation protocol (episodes, seeds, start
-distribution), one episode at a time into ``SWEEP_DIR/references/mpc__<env>.json``: a rerun
-continues after the last finished episode. Before the sweep has started (no
-``SWEEP_DIR/sweep.json``), ``--spec`` gives the protocol. ``table`` prints one table per task:
-rows = (noise level, actor), our IQM [95 % CI] and mean ± std over seeds (``agents.stats``, as
-``agents.report``) beside the paper's mean ± std, and the MPC row when it exists (partial: with
-the episodes done so far). Scores per run: means over its evaluation episodes of the episode
-return (sum of the rewards of one 200-step episode) and of the fluctuation ratio (eq. 3, rad).
+distribution), one episode at a time into ``SWEEP_DIR/references/mpc__<env>.json``
+(per-episode ``returns``, ``fluctuations``, ``lengths`` and ``reference``, as
+``benchmarks/mpc_vehicle.py --json`` writes them): a rerun continues after the last finished
+episode. Before the sweep has started (no ``SWEEP_DIR/sweep.json``), ``--spec`` gives the
+protocol. ``table`` prints one table per task: rows = (noise level, actor), our IQM [95 % CI]
+and mean ± std over seeds (``agents.stats``, as ``agents.report``) beside the paper's mean ±
+std, and the MPC row when it exists (partial: with the episodes done so far). Scores per run:
+means over its evaluation episodes of the episode return (sum of the rewards of one 200-step
+episode) and of the fluctuation ratio (eq. 3, rad).
 """
 
 from __future__ import annotations
@@ -149,8 +151,8 @@ def _cached_mpc(path: Path, identity: dict[str, Any], config: dict[str, Any] | N
     if cached is None or cached.get("protocol") != identity or \
             (config is not None and cached.get("config") != config):
         return None
-    done = cached["results"]["0"]
-    return EvalResult(list(done["returns"]), list(done["fluctuations"]), list(done["lengths"]))
+    return EvalResult(list(cached["returns"]), list(cached["fluctuations"]),
+                      list(cached["lengths"]))
 
 
 def run_mpc(sweep_dir: Path, protocols: dict[str, dict[str, Any]], envs: list[str],
@@ -179,8 +181,10 @@ def _run_mpc_env(sweep_dir: Path, env: str, protocol: dict[str, Any], config: An
     t0 = time.perf_counter()
 
     def save(res: Any) -> None:
-        write_reference(path, {"controller": "mpc", "config": config.to_dict(), "env": env,
-                               "protocol": identity, "results": {"0": res.to_dict()}})
+        write_reference(path, {"controller": "mpc", "reference": TASKS[env], "env": env,
+                               "config": config.to_dict(), "protocol": identity,
+                               "returns": res.returns, "fluctuations": res.fluctuations,
+                               "lengths": res.lengths})
         echo(f"MPC on {env}: episode {len(res.returns)}/{episodes} return "
              f"{res.returns[-1]:.4f} fluctuation {res.fluctuations[-1]:.4f} "
              f"({time.perf_counter() - t0:.0f} s)")

@@ -293,6 +293,8 @@ def test_4_1_table_of_the_tiny_infadp_sweep(scripts: Any, infadp_sweep: Path) ->
 
 def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None:
     _, paper_4_2 = scripts
+    import importlib
+
     from agents.mpc import MPCConfig
 
     env = "SmoothGym/VehicleSine-v0"
@@ -307,7 +309,7 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     paper_4_2.run_mpc(tmp_path / "s42", {env: {**protocol, "episodes": 2}}, [env], tiny,
                       said.append)
     first = json.loads((tmp_path / "s42" / "references" / "mpc__VehicleSine-v0.json")
-                       .read_text())["results"]["0"]
+                       .read_text())
     paper_4_2.run_mpc(tmp_path / "s42", {env: protocol}, [env], tiny, said.append)
     paper_4_2.run_mpc(tmp_path / "s42", {env: protocol}, [env], tiny, said.append)
     assert [s.split(" return")[0] for s in said] == [
@@ -316,7 +318,12 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
         f"({tmp_path / 's42' / 'references' / 'mpc__VehicleSine-v0.json'})"]
     whole = paper_4_2.evaluate_mpc(env, episodes=3, seed=10000, env_kwargs=starts, config=tiny)
     mpc = json.loads((tmp_path / "s42" / "references" / "mpc__VehicleSine-v0.json")
-                     .read_text())["results"]["0"]
+                     .read_text())
+    # the shape of benchmarks/mpc_vehicle.py --json: paper_figures.py fig14 --mpc reads it
+    figures = importlib.import_module("paper_figures")
+    assert figures.load_mpc_reference(tmp_path / "s42" / "references" /
+                                      "mpc__VehicleSine-v0.json") == \
+        (env, {"return": np.mean(whole.returns), "fluctuation": np.mean(whole.fluctuations)})
     assert mpc["returns"][:2] == first["returns"] and mpc["returns"] == whole.returns
     assert mpc["lengths"] == [3, 3, 3]
 
