@@ -10,6 +10,20 @@ Trains INFADP, then evaluates it and the LQR policy ``a = clip(-K x)`` from the 
 The defaults here are not table 9's learning rates (3e-5 / 8e-5 need hundreds of thousands of
 steps, the original example ran 350k iterations): this script checks correctness at a budget
 this machine affords; ``docs/model_based.md`` records the run.
+
+Two oracle modes separate INFADP's two halves (``--updates`` network updates, one env
+iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-policy):
+
+* ``--oracle value``: the target value is the exact discounted LQR value ``V*(x) = -x'Px``
+  (frozen); only the policy step runs. If the policy loss and the gradient through the model
+  are right, the MLP policy reaches the LQR cost.
+* ``--oracle policy``: the policy is the LQR feedback (frozen); only the value step runs, on
+  LQR trajectories. Prints the error of the learned ``dV/dx2`` against ``-2 (P x)_2`` on a grid
+  over the evaluation square and the action error it implies in the policy step,
+  ``gamma * B' dV_err / (2 (R + gamma B'PB))``: what the learned value costs the policy.
+
+    python benchmarks/infadp_lqr.py --oracle value --updates 12000 --actor-lr 3e-4
+    python benchmarks/infadp_lqr.py --oracle policy --updates 15000 --batch-size 256
 """
 
 from __future__ import annotations
@@ -17,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -28,17 +43,89 @@ from agents.infadp import INFADP, INFADPConfig
 ENV = "SmoothGym/DoubleIntegrator-v0"
 
 
-def lqr_gain(gamma: float = 0.99) -> np.ndarray:
-    """The discounted LQR gain K (a = -K x) of the implicit-Euler double integrator."""
+DT = 0.05
+A_MAT = np.array([[1.0, DT], [0.0, 1.0]])  # x' = A x + B a (implicit Euler, A nilpotent)
+B_MAT = np.array([[DT * DT], [DT]])
+Q_MAT, R_MAT = np.diag([2.0, 1.0]), np.eye(1)
+
+
+def lqr_value_matrix(gamma: float = 0.99) -> np.ndarray:
+    """P of the discounted LQR value ``V*(x) = -x'Px`` (the DARE of ``sqrt(gamma) A, B``)."""
     from scipy.linalg import solve_discrete_are
 
-    dt = 0.05
-    a = np.array([[1.0, dt], [0.0, 1.0]])
-    b = np.array([[dt * dt], [dt]])
-    q, r = np.diag([2.0, 1.0]), np.eye(1)
-    a_s, b_s = a * np.sqrt(gamma), b * np.sqrt(gamma)
-    p = solve_discrete_are(a_s, b_s, q, r)
-    return np.linalg.solve(r + b_s.T @ p @ b_s, b_s.T @ p @ a_s)
+    return solve_discrete_are(A_MAT * np.sqrt(gamma), B_MAT * np.sqrt(gamma), Q_MAT, R_MAT)
+
+
+def lqr_gain(gamma: float = 0.99) -> np.ndarray:
+    """The discounted LQR gain K (a = -K x) of the implicit-Euler double integrator."""
+    p = lqr_value_matrix(gamma)
+    b_s, a_s = B_MAT * np.sqrt(gamma), A_MAT * np.sqrt(gamma)
+    return np.linalg.solve(R_MAT + b_s.T @ p @ b_s, b_s.T @ p @ a_s)
+
+
+class QuadraticValue(torch.nn.Module):
+    """``V(x) = -x'Px``: the exact LQR value, as a frozen module."""
+
+    def __init__(self, p: np.ndarray) -> None:
+        super().__init__()
+        self.register_buffer("p", torch.as_tensor(p, dtype=torch.float32))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return -((x @ self.p) * x).sum(-1, keepdim=True)
+
+
+class LinearFeedback(torch.nn.Module):
+    """``a = clip(-K x, -5, 5)`` in the agents' normalised units (divided by the bound 5)."""
+
+    def __init__(self, gain: np.ndarray) -> None:
+        super().__init__()
+        self.register_buffer("k", torch.as_tensor(gain, dtype=torch.float32))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.clamp(-(x @ self.k.T), -5.0, 5.0) / 5.0
+
+
+def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any) -> None:
+    """Train one half of INFADP against the exact other half (module docstring)."""
+    p, gain, gamma = lqr_value_matrix(), lqr_gain(), agent.config.gamma
+    if mode == "value":
+        agent.value_target = QuadraticValue(p)
+    else:
+        agent.actor = LinearFeedback(gain)
+    agent.collect(agent.config.learning_starts)
+    w = args.eval_half_width
+    axis = np.linspace(-w, w, 11)
+    grid = torch.tensor([[x1, x2] for x1 in axis for x2 in axis], dtype=torch.float32)
+    true_grad = -2.0 * grid.double().numpy() @ p
+    scale = gamma / (2.0 * float(R_MAT[0, 0] + gamma * (B_MAT.T @ p @ B_MAT)[0, 0]))
+    t0 = time.perf_counter()
+    for i in range(1, args.updates + 1):
+        obs, state = agent.buffer.sample(agent.config.batch_size, agent.gen)
+        if mode == "value":
+            agent.actor_step(agent.policy_loss(obs, state))
+        else:
+            agent.critic_step(agent.value_loss(obs, state)[0])
+        if i % args.collect_every == 0:
+            agent.collect(agent.config.train_freq)
+        if i % args.report_every and i != args.updates:
+            continue
+        if mode == "value":
+            with torch.no_grad():
+                k_fit = -(agent.actor(torch.eye(2)) * 5.0 -
+                          agent.actor(torch.zeros(1, 2)) * 5.0)[:, 0].numpy()
+                u0 = float(agent.actor(torch.zeros(1, 2))[0, 0]) * 5.0
+            print(f"update {i:6d}  {time.perf_counter() - t0:6.1f} s  ratio to LQR cost "
+                  f"{evaluate(agent.predict):.4f}  u(0) {u0:+.4f}  "
+                  f"finite-difference gain {k_fit.round(3).tolist()}", flush=True)
+        else:
+            g = grid.clone().requires_grad_(True)
+            (grad,) = torch.autograd.grad(agent.value(g).sum(), g)
+            err = grad.double().numpy() - true_grad
+            du = scale * np.abs(err @ B_MAT[:, 0])
+            print(f"update {i:6d}  {time.perf_counter() - t0:6.1f} s  |dV/dx2 error| mean "
+                  f"{np.abs(err[:, 1]).mean():.2f} max {np.abs(err[:, 1]).max():.2f} (true "
+                  f"|dV/dx2| up to {np.abs(true_grad[:, 1]).max():.1f})  implied |action "
+                  f"error| mean {du.mean():.3f} max {du.max():.3f} N", flush=True)
 
 
 def main() -> None:
@@ -59,6 +146,12 @@ def main() -> None:
     ap.add_argument("--eval-half-width", type=float, default=0.5,
                     help="evaluation starts U[-w, w]^2 (0.5: the paper's work space)")
     ap.add_argument("--json", help="write the numbers here")
+    ap.add_argument("--oracle", choices=("value", "policy"),
+                    help="train one half against the exact other half (module docstring)")
+    ap.add_argument("--updates", type=int, default=12_000, help="updates in --oracle mode")
+    ap.add_argument("--collect-every", type=int, default=8,
+                    help="updates per 8-step env iteration in --oracle mode")
+    ap.add_argument("--report-every", type=int, default=2000)
     args = ap.parse_args()
     torch.set_num_threads(1)
 
@@ -79,6 +172,14 @@ def main() -> None:
     print(f"LQR K = {gain.ravel().round(4).tolist()}; LQR return {lqr_res.return_mean:.4f} "
           f"(+- {lqr_res.return_std:.4f}) over {args.episodes} starts U[-{w}, {w}]^2")
     print(f"INFADP config: {json.dumps(cfg.to_dict())}")
+    if args.oracle:
+        def ratio(policy: Any) -> float:
+            res = evaluate_policy(policy, ENV, episodes=args.episodes, seed=args.eval_seed,
+                                  make_kwargs=kw)
+            return res.return_mean / lqr_res.return_mean
+
+        run_oracle(args.oracle, agent, args, ratio)
+        return
     t0 = time.perf_counter()
     history = []
     best = None

@@ -17,7 +17,7 @@ Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) unde
   actors report it so already, the tanh actors' K is multiplied by the half-range of the
   bounds); (d) the particle position x1, mean +- std, of both (the paper's panel (b)).
 * ``fig14`` (paper appendix F, figure 14; the vehicle tasks): per env of a sweep written by
-  ``agents.sweep`` (or of ``benchmarks/paper_4_2.py``'s results directory), return and action
+  ``agents.sweep``, return and action
   fluctuation against the evaluation noise level (log x), one line per actor: the
   interquartile mean over seeds with its 95 % percentile bootstrap CI band (``agents.stats``,
   as ``agents.report``; the paper's shadow was the standard deviation), at the noise levels
@@ -288,10 +288,9 @@ def trends(data: Any, env: str, metric: str, *, levels: Sequence[float] = TABLE_
 
 
 def load_mpc_reference(path: str | Path) -> tuple[str, dict[str, float]]:
-    """(env id, {"return", "fluctuation"}) of an MPC result file.
-
-    Accepts ``benchmarks/paper_4_2.py``'s ``OUT/<task>__mpc.json`` (``evals["0"]``) and
-    ``benchmarks/mpc_vehicle.py --json`` (per-episode ``returns`` and ``fluctuations``).
+    """(env id, {"return", "fluctuation"}) of an MPC result file: per-episode ``returns`` and
+    ``fluctuations`` beside the reference's name, as ``benchmarks/paper_4_2.py mpc`` writes
+    them (``SWEEP_DIR/references/mpc__<env>.json``) and ``benchmarks/mpc_vehicle.py --json``.
     """
     ids = {"sine": VEHICLE_IDS[0], "double_line": VEHICLE_IDS[1]}
     path = Path(path)
@@ -299,68 +298,24 @@ def load_mpc_reference(path: str | Path) -> tuple[str, dict[str, float]]:
         d = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"--mpc {path}: cannot read it as JSON ({exc})") from None
-    if isinstance(d, dict) and "evals" in d and "spec" in d:
-        task, ev = d["spec"].get("task"), d["evals"].get("0", {})
-        if task in ids and "return" in ev and "fluctuation" in ev:
-            return ids[task], {"return": float(ev["return"]),
-                               "fluctuation": float(ev["fluctuation"])}
     if isinstance(d, dict) and d.get("reference") in ids and d.get("returns") \
             and d.get("fluctuations"):
         return ids[d["reference"]], {"return": float(np.mean(d["returns"])),
                                      "fluctuation": float(np.mean(d["fluctuations"]))}
-    raise ValueError(f"--mpc {path}: not an MPC result (expected benchmarks/paper_4_2.py's "
-                     f"<task>__mpc.json or benchmarks/mpc_vehicle.py --json output)")
-
-
-def load_paper_4_2(out_dir: str | Path) -> tuple[Any, dict[str, dict[str, float]]]:
-    """``benchmarks/paper_4_2.py``'s results directory (``OUT/<task>__<actor>__s<seed>.json``)
-    as an ``agents.report.SweepData`` (rows: the actors; a run's score at a level: its mean
-    over the evaluation episodes, as a sweep's), and its MPC references by env id."""
-    from agents.report import METRICS, SweepData
-
-    ids = {"sine": VEHICLE_IDS[0], "double_line": VEHICLE_IDS[1]}
-    out_dir = Path(out_dir)
-    data = SweepData(out_dir.name, "mlp", [], [], {})
-    mpc: dict[str, dict[str, float]] = {}
-    for path in sorted(out_dir.glob("*.json")):
-        try:
-            result = json.loads(path.read_text())
-            spec, evals = result["spec"], result["evals"]
-            env = ids[spec["task"]]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        if spec.get("actor") == "mpc":
-            mpc[env] = load_mpc_reference(path)[1]
-            continue
-        if env not in data.envs:
-            data.envs.append(env)
-            data.noise[env] = []
-        if spec["actor"] not in data.rows:
-            data.rows.append(spec["actor"])
-        data.episodes[env] = int(spec.get("episodes", 0))
-        for label, scores in evals.items():
-            if label not in data.noise[env]:
-                data.noise[env].append(label)
-            for metric in METRICS:
-                data.scores.setdefault((env, label, spec["actor"], metric), {})[
-                    int(spec["seed"])] = float(scores[metric])
-    order = ("mlp", "lipsnet-l", "lipsnet-g")  # the script's (and tables 11/12's) order
-    data.rows.sort(key=lambda r: (order.index(r.removesuffix("-env"))
-                                  if r.removesuffix("-env") in order else len(order), r))
-    return data, mpc
+    raise ValueError(f"--mpc {path}: not an MPC result (expected benchmarks/paper_4_2.py "
+                     f"mpc's references/mpc__<env>.json or benchmarks/mpc_vehicle.py --json "
+                     f"output)")
 
 
 def load_results(path: str | Path) -> tuple[Any, dict[str, dict[str, float]]]:
-    """A sweep directory (``agents.report.load_sweep``; no MPC) or ``benchmarks/paper_4_2.py``'s
-    results directory (:func:`load_paper_4_2`, with its MPC runs)."""
-    from agents.report import SWEEP_FILE, load_sweep
+    """A sweep directory (``agents.report.load_sweep``) and the MPC references that
+    ``benchmarks/paper_4_2.py mpc`` wrote into it (``references/mpc__*.json``), by env id."""
+    from agents.report import load_sweep
 
     path = Path(path)
-    if not (path / SWEEP_FILE).is_file():
-        data, mpc = load_paper_4_2(path) if path.is_dir() else (None, {})
-        if data is not None and data.scores:
-            return data, mpc
-    return load_sweep(path), {}
+    data = load_sweep(path)
+    mpc = dict(load_mpc_reference(p) for p in sorted((path / "references").glob("mpc__*.json")))
+    return data, mpc
 
 
 # -- trajectory ---------------------------------------------------------------------------------
@@ -669,11 +624,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     f14 = sub.add_parser("fig14", help="figure 14's trends on the vehicle tasks (section 4.2)")
     f14.add_argument("sweep_dir", type=Path,
-                     help="a sweep directory (agents.sweep) or benchmarks/paper_4_2.py's --out "
-                          "directory (whose MPC runs are used)")
+                     help="a sweep directory (agents.sweep; the MPC references that "
+                          "benchmarks/paper_4_2.py mpc wrote into it are used)")
     f14.add_argument("--mpc", type=Path, nargs="+", default=[], metavar="MPC_JSON",
-                     help="MPC results (benchmarks/paper_4_2.py's <task>__mpc.json or "
-                          "benchmarks/mpc_vehicle.py --json), one per task")
+                     help="more MPC results (references/mpc__<env>.json of benchmarks/"
+                          "paper_4_2.py mpc, or benchmarks/mpc_vehicle.py --json), one per task")
     f14.add_argument("--env", nargs="+", default=None,
                      help="envs to draw (default: every env of the sweep with a table-11 level)")
     f14.add_argument("--levels", type=_nonneg, nargs="+", default=list(TABLE_11_LEVELS),

@@ -217,15 +217,16 @@ def test_trends_are_agents_stats_on_the_sweeps_values(tmp_path: Path) -> None:
         pf.trends(data, SINE, "reward")
 
 
+def mpc_file(path: Path, reference: str, returns: list[float], fluct: list[float]) -> Path:
+    """An MPC result as ``benchmarks/paper_4_2.py mpc`` / ``mpc_vehicle.py --json`` write it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"controller": "mpc", "reference": reference,
+                                "returns": returns, "fluctuations": fluct}))
+    return path
+
+
 def test_mpc_reference_files(tmp_path: Path) -> None:
-    a = tmp_path / "sine__mpc.json"  # benchmarks/paper_4_2.py
-    a.write_text(json.dumps({"evals": {"0": {"return": -0.06, "reward_per_step": -3e-4,
-                                             "fluctuation": 0.0027}},
-                             "spec": {"task": "sine", "actor": "mpc"}}))
-    b = tmp_path / "mpc.json"  # benchmarks/mpc_vehicle.py --json
-    b.write_text(json.dumps({"reference": "double_line", "returns": [-0.1, -0.2],
-                             "fluctuations": [0.01, 0.03]}))
-    assert pf.load_mpc_reference(a) == (SINE, {"return": -0.06, "fluctuation": 0.0027})
+    b = mpc_file(tmp_path / "mpc.json", "double_line", [-0.1, -0.2], [0.01, 0.03])
     env, ref = pf.load_mpc_reference(b)
     assert env == "SmoothGym/VehicleDoubleLine-v0"
     assert ref == pytest.approx({"return": -0.15, "fluctuation": 0.02})
@@ -239,9 +240,7 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("matplotlib", reason="figures need matplotlib (the report extra)")
     sweep = make_sweep(tmp_path / "sweep")
-    mpc = tmp_path / "sine__mpc.json"
-    mpc.write_text(json.dumps({"evals": {"0": {"return": -0.0595, "fluctuation": 0.0027}},
-                               "spec": {"task": "sine"}}))
+    mpc = mpc_file(tmp_path / "sine__mpc.json", "sine", [-0.0595], [0.0027])
     out = tmp_path / "figs"
     assert pf.main(["fig14", str(sweep), "--mpc", str(mpc), "--resamples", "200",
                     "--out", str(out)]) == 0
@@ -258,32 +257,18 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     assert "no env evaluated at the levels" in capsys.readouterr().err
 
 
-def test_fig14_reads_paper_4_2_results_and_their_mpc(tmp_path: Path) -> None:
-    out = tmp_path / "paper42"  # benchmarks/paper_4_2.py's --out: one JSON per run
-    out.mkdir()
-    noises = (1e-4, 1e-3, 1e-2)
-    for (row, seed), per_noise in SCORES.items():
-        evals = {str(n): {"return": per_noise[f"{n:g}"][0], "reward_per_step": 0.0,
-                          "fluctuation": per_noise[f"{n:g}"][1]} for n in noises}
-        spec = {"name": f"sine__{row}__s{seed}", "task": "sine", "actor": row, "seed": seed,
-                "episodes": 10}
-        (out / f"{spec['name']}.json").write_text(json.dumps({"evals": evals, "spec": spec}))
-    (out / "sine__mpc.json").write_text(json.dumps(
-        {"evals": {"0": {"return": -0.0595, "fluctuation": 0.0027}},
-         "spec": {"task": "sine", "actor": "mpc", "seed": 0}}))
-    data, mpc = pf.load_results(out)
-    assert data.envs == [SINE] and data.rows == ["mlp", "lipsnet-l"]
-    assert mpc == {SINE: {"return": -0.0595, "fluctuation": 0.0027}}
-    tr = pf.trends(data, SINE, "fluctuation", n_resamples=300)["mlp"]
-    np.testing.assert_allclose(tr.x, noises)
-    values = [SCORES[("mlp", s)]["0.001"][1] for s in range(6)]
-    assert (tr.iqm[1], tr.low[1], tr.high[1]) == pytest.approx(
-        stats.iqm_ci(values, n_resamples=300))
+def test_fig14_reads_the_mpc_references_of_the_sweep(tmp_path: Path) -> None:
+    sweep = make_sweep(tmp_path / "sweep")
+    mpc_file(sweep / "references" / "mpc__VehicleSine-v0.json", "sine", [-0.05, -0.07],
+             [0.002, 0.004])
+    data, mpc = pf.load_results(sweep)
+    assert SINE in data.envs
+    assert mpc == {SINE: pytest.approx({"return": -0.06, "fluctuation": 0.003})}
     if importlib.util.find_spec("matplotlib") is not None:
-        assert pf.main(["fig14", str(out), "--resamples", "200", "--out",
+        assert pf.main(["fig14", str(sweep), "--resamples", "200", "--out",
                         str(tmp_path / "figs")]) == 0
         d = np.load(tmp_path / "figs" / "fig14_VehicleSine-v0.npz")
-        assert float(d["return__mpc"]) == -0.0595
+        assert float(d["return__mpc"]) == pytest.approx(-0.06)
 
 
 # -- trajectory ---------------------------------------------------------------------------------
