@@ -121,7 +121,11 @@ def evaluate_policy(
 
 
 class ActorPolicy:
-    """A normalised-action actor as an env-unit policy: ``low + (a + 1) / 2 * (high - low)``."""
+    """A normalised-action actor as an env-unit policy: ``low + (a + 1) / 2 * (high - low)``.
+
+    Called with one observation ``(obs_dim,)`` it returns one action ``(act_dim,)``; with a
+    batch ``(B, obs_dim)`` (one forward pass) it returns ``(B, act_dim)``.
+    """
 
     def __init__(self, actor: nn.Module, low: np.ndarray, high: np.ndarray,
                  methods: Sequence[Any] = ()) -> None:
@@ -132,9 +136,10 @@ class ActorPolicy:
 
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
-        a = self.actor(x)[0].numpy().astype(np.float64)
-        return self.low + (a + 1.0) * self.half
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        single = x.ndim == 1
+        a = self.actor(x.unsqueeze(0) if single else x).numpy().astype(np.float64)
+        return self.low + ((a[0] if single else a) + 1.0) * self.half
 
 
 def load_policy(

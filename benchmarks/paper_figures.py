@@ -78,14 +78,6 @@ def load_run(run_dir: str | Path, env_id: str | None = None, flag: str = "run") 
     return policy, run
 
 
-def _batch_actions(policy: Any, obs: np.ndarray) -> np.ndarray:
-    """The env-unit actions of an ``agents.evaluate.ActorPolicy`` for a batch of observations
-    (the same affine map as ``ActorPolicy.__call__``, one forward pass for the batch)."""
-    with torch.no_grad():
-        a = policy.actor(torch.as_tensor(np.asarray(obs, dtype=np.float32))).numpy()
-    return policy.low + (a.astype(np.float64) + 1.0) * policy.half
-
-
 # -- figure 2: noisy rollouts from one start, and the K(x) map ----------------------------------
 
 
@@ -139,7 +131,7 @@ def noisy_rollouts(policy: Any, start: Sequence[float], *, noise: float, rollout
         for k in range(steps):
             if not alive.any():
                 break
-            act = np.clip(_batch_actions(policy, obs), low, high).astype(envs[0].action_space
+            act = np.clip(policy(obs), low, high).astype(envs[0].action_space
                                                                            .dtype)
             for i in np.flatnonzero(alive):
                 actions[i, k] = act[i, 0]

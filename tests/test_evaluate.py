@@ -117,3 +117,19 @@ def test_check_env_kwargs_accepts_the_vehicle_reference_start() -> None:
     evaluate.check_env_kwargs("SmoothGym/VehicleSine-v0", {"init_errors": [0, 0, 0, 0]})
     with pytest.raises(ValueError, match="--env-kwargs .*init_errors"):
         evaluate.check_env_kwargs("SmoothGym/VehicleSine-v0", {"init_errors": [0, 0]})
+
+
+def test_actor_policy_on_a_batch_equals_one_call_per_observation() -> None:
+    import torch
+
+    torch.manual_seed(0)
+    actor = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.Tanh())
+    policy = evaluate.ActorPolicy(actor, np.array([-5.0, 0.0]), np.array([5.0, 2.0]))
+    obs = np.random.default_rng(1).normal(size=(6, 3))
+    batch = policy(obs)
+    assert batch.shape == (6, 2)
+    np.testing.assert_allclose(batch, np.stack([policy(o) for o in obs]), rtol=1e-6)
+    with torch.no_grad():  # the affine map low + (a + 1) * half, by hand
+        a = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+    np.testing.assert_allclose(batch[:, 0], 5.0 * a[:, 0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(batch[:, 1], a[:, 1] + 1.0, rtol=1e-5, atol=1e-6)
