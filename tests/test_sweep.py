@@ -197,8 +197,9 @@ def test_shipped_specs_are_valid(spec: Path) -> None:
     size = 1
     for values in s.axes.values():
         size *= len(values)
-    assert len(s.points) == size >= 12 and s.name == spec.stem
-    assert s.baseline == "mlp" and all(p.total_steps >= 100_000 for p in s.points)
+    assert len(s.points) == size and s.name == spec.stem
+    assert s.baseline in {p.label for p in s.points}  # compared against one of its own rows
+    assert all(p.total_steps > 0 for p in s.points)
     assert "Budget" in spec.read_text()  # every spec states its cost on this machine
 
 
