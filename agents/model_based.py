@@ -8,9 +8,10 @@ the env (:mod:`smoothgym.dynamics.models`), so both need the same machinery, gat
 * :class:`StateBuffer` - a replay buffer of ``(observation, clean model state)`` pairs: the
   observation the policy saw (noisy under observation noise) beside the true state;
 * :func:`value_network` - the state-value MLP V (table 9: [64, 64] ReLU);
-* :class:`ModelBasedAgent` - acting (the deterministic policy, plus Gaussian exploration noise
-  in the env's action units when configured), model rollouts under the policy, soft target
-  updates, ``state_dict`` / ``load_state_dict`` for exact resume. Subclasses add the losses;
+* :class:`ModelBasedAgent` - on the interaction loop of :class:`agents.off_policy.OffPolicyAgent`
+  (shared with TD3): what a step stores (``(observation, clean state)``), Gaussian exploration
+  noise in the env's action units, model rollouts under the policy, soft target updates,
+  ``state_dict`` / ``load_state_dict`` for exact resume. Subclasses add the losses;
 * the paper-fidelity actors ``lipsnet-g-env`` and ``lipsnet-l-env`` (:class:`EnvUnitLipsNet`):
   LipsNet whose output is in the env's action units, clipped to the bounds instead of squashed
   by tanh, with the original code's weight initialisation as an option.
@@ -26,9 +27,8 @@ from __future__ import annotations
 
 import copy
 import math
-import pickle
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
@@ -36,15 +36,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.actors import (
-    ActorFactory,
-    DeterministicActing,
-    make_actor,
-    register_actor,
-    resolve_actor_options,
-)
+from agents.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
 from agents.checkpoint import jsonable, pickle_env
 from agents.envs import check_action_space, float_observations, normalised_actions
+from agents.off_policy import OffPolicyAgent, OffPolicyConfig
 
 ROLLOUT_OBS = ("stored", "clean")
 
@@ -53,7 +48,7 @@ ROLLOUT_OBS = ("stored", "clean")
 
 
 @dataclass
-class ModelBasedConfig:
+class ModelBasedConfig(OffPolicyConfig):
     """Hyperparameters shared by INFADP and SPIL; the defaults are paper table 9 (INFADP)."""
 
     buffer_size: int = 100_000  # replay buffer capacity
@@ -108,28 +103,10 @@ class ModelBasedConfig:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
             if name in self._NON_NEGATIVE_FLOATS and value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
-        if self.learning_starts > self.buffer_size:
-            raise ValueError(f"learning_starts ({self.learning_starts}) must not exceed "
-                             f"buffer_size ({self.buffer_size}): updates would never start")
-        if not self.critic_hidden_sizes or any(s <= 0 for s in self.critic_hidden_sizes):
-            raise ValueError(f"critic_hidden_sizes must be positive, got "
-                             f"{self.critic_hidden_sizes}")
+        self._validate_loop_fields()
         if self.rollout_obs not in ROLLOUT_OBS:
             raise ValueError(f"rollout_obs must be one of {ROLLOUT_OBS}, got "
                              f"{self.rollout_obs!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["critic_hidden_sizes"] = list(self.critic_hidden_sizes)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> ModelBasedConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; valid: {sorted(names)}")
-        return cls(**dict(d))
 
 
 # -- replay buffer ------------------------------------------------------------------------------
@@ -323,7 +300,7 @@ class Rollout(NamedTuple):
 # -- the agent base -----------------------------------------------------------------------------
 
 
-class ModelBasedAgent(DeterministicActing):
+class ModelBasedAgent(OffPolicyAgent):
     """Acting, rollouts, targets and checkpoints shared by INFADP and SPIL.
 
     Same shape as :class:`agents.TD3`: ``(env, actor, actor_options, config, seed)``, then
@@ -387,13 +364,7 @@ class ModelBasedAgent(DeterministicActing):
             self.actor.set_action_bounds(low, high)
         self.value = value_network(self.obs_dim, cfg.critic_hidden_sizes)
         self.value_target = copy.deepcopy(self.value).requires_grad_(False)
-        groups_fn = getattr(self.actor, "param_groups", None)
-        actor_groups = (groups_fn(cfg.actor_lr, cfg.k_lr) if callable(groups_fn)
-                        else [{"params": list(self.actor.parameters()), "lr": cfg.actor_lr}])
-        # fused: torch's one-kernel CPU Adam (the same arithmetic, less per-step overhead)
-        self.actor_opt = torch.optim.Adam(actor_groups, lr=cfg.actor_lr, fused=True)
-        self.critic_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.critic_lr,
-                                           fused=True)
+        self._make_optimizers(self.value)
         self._value_params = list(self.value.parameters())
         self._target_params = list(self.value_target.parameters())
 
@@ -404,17 +375,8 @@ class ModelBasedAgent(DeterministicActing):
         self.gen = torch.Generator().manual_seed(self.seed)  # batch sampling
         self.rng = np.random.default_rng(self.seed)  # random and exploration actions
 
-        self._obs_t = torch.zeros((1, self.obs_dim))
-        self._obs_np = self._obs_t.numpy()
-        self.obs: np.ndarray | None = None  # current observation, None before the first reset
-        self.state: np.ndarray | None = None  # its clean model state
-        self.global_step = 0
-        self.n_updates = 0
-        self.episodes = 0
-        self.ep_return = 0.0
-        self.ep_length = 0
-        self.last_losses: dict[str, torch.Tensor] = {}
-        self._last_obs_batch: torch.Tensor | None = None
+        self._init_loop()
+        self.state: np.ndarray | None = None  # the clean model state of obs
 
     # -- units --------------------------------------------------------------------------------
 
@@ -422,57 +384,28 @@ class ModelBasedAgent(DeterministicActing):
         """Normalised actions -> the env's units, ``mid + half * a``."""
         return self._mid + self._half * action
 
-    # -- acting -------------------------------------------------------------------------------
+    # -- the loop's hooks (agents.off_policy) -----------------------------------------------
 
-    @torch.no_grad()
-    def _act(self, obs: np.ndarray) -> np.ndarray:
-        self._obs_np[0] = obs
-        return self.actor(self._obs_t)[0].numpy()
-
-    def _reset(self, seed: int | None = None) -> None:
-        self.obs, info = self.env.reset(seed=seed)
+    def _begin_episode(self, info: Mapping[str, Any]) -> None:
         self.state = self.model.state_from_env(self.obs, info)
 
-    def collect(self, n_steps: int) -> list[dict[str, float]]:
-        """Take ``n_steps`` env steps storing ``(observation, clean state)``; finished episodes."""
-        cfg, env, rng = self.config, self.env, self.rng
-        if self.obs is None:
-            self._reset(self.seed)
-        self.actor.eval()
-        finished: list[dict[str, float]] = []
-        for _ in range(n_steps):
-            if self.global_step < cfg.random_steps:
-                action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-            else:
-                action = self._act(self.obs)
-                if cfg.exploration_noise > 0:  # std in env units -> normalised units
-                    action = action + rng.normal(0.0, cfg.exploration_noise,
-                                                 self.act_dim) / self._half_np
-                action = np.clip(action, -1.0, 1.0, dtype=np.float32)
-            self.buffer.add(self.obs, self.state)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            self.global_step += 1
-            self.ep_return += float(reward)
-            self.ep_length += 1
-            if terminated or truncated:
-                finished.append(self._episode_record(info, bool(terminated)))
-                self.episodes += 1
-                self.ep_return, self.ep_length = 0.0, 0
-                self._reset()
-            else:
-                self.obs, self.state = next_obs, self.model.state_from_env(next_obs, info)
-        return finished
+    def _advance(self, next_obs: np.ndarray, info: Mapping[str, Any]) -> None:
+        self.obs, self.state = next_obs, self.model.state_from_env(next_obs, info)
 
-    def _episode_record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, float]:
-        rec = {"step": self.global_step, "episode": self.episodes + 1,
-               "return": self.ep_return, "length": self.ep_length,
-               "terminated": float(terminated)}
-        smooth = info.get("smoothness")
-        if isinstance(smooth, Mapping):
-            for key in ("fluctuation", "sm"):
-                if key in smooth:
-                    rec[key] = float(smooth[key])
-        return rec
+    def _store(self, action: np.ndarray, reward: float, terminated: bool,
+               next_obs: np.ndarray) -> None:
+        """Where the step started: the observation the policy saw and its clean state."""
+        self.buffer.add(self.obs, self.state)
+
+    def _exploration_noise(self) -> np.ndarray:
+        """The std is in the env's action units: divided by the half-range to normalise."""
+        return super()._exploration_noise() / self._half_np
+
+    def _episode_state(self) -> dict[str, Any]:
+        return {"state": None if self.state is None else np.asarray(self.state).tolist()}
+
+    def _load_episode_state(self, state: Mapping[str, Any]) -> None:
+        self.state = None if state["state"] is None else np.asarray(state["state"])
 
     # -- model rollouts -----------------------------------------------------------------------
 
@@ -535,43 +468,6 @@ class ModelBasedAgent(DeterministicActing):
         loss.backward()
         self.actor_opt.step()
 
-    def update(self, n_updates: int) -> None:  # pragma: no cover - subclasses define it
-        raise NotImplementedError
-
-    # -- the loop -----------------------------------------------------------------------------
-
-    def iteration(self, total_steps: int) -> list[dict[str, float]]:
-        """One iteration: up to ``train_freq`` env steps, then ``gradient_steps`` updates."""
-        cfg = self.config
-        n = min(cfg.train_freq, total_steps - self.global_step)
-        finished = self.collect(n)
-        if len(self.buffer) >= max(cfg.learning_starts, 1) and n > 0:
-            self.actor.train()
-            self.update(cfg.gradient_steps)
-        return finished
-
-    def learn(self, total_steps: int,
-              callback: Callable[[Any, list[dict[str, float]]], bool | None] | None = None
-              ) -> ModelBasedAgent:
-        """Train until ``global_step == total_steps``; ``callback`` returning False stops early."""
-        if isinstance(total_steps, bool) or int(total_steps) < 0:
-            raise ValueError(f"total_steps must be >= 0, got {total_steps}")
-        while self.global_step < total_steps:
-            finished = self.iteration(int(total_steps))
-            if callback is not None and callback(self, finished) is False:
-                break
-        return self
-
-    def lipschitz_stats(self) -> dict[str, float]:
-        """K(x) mean / std / min / max on the latest batch (LipsNet-style actors only)."""
-        fn = getattr(self.actor, "lipschitz", None)
-        if fn is None or self._last_obs_batch is None:
-            return {}
-        with torch.no_grad():
-            k = fn(self._last_obs_batch).reshape(-1)
-        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
-                "k_min": float(k.min()), "k_max": float(k.max())}
-
     # -- state --------------------------------------------------------------------------------
 
     def extra_state(self) -> dict[str, Any]:
@@ -596,49 +492,17 @@ class ModelBasedAgent(DeterministicActing):
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
-            "gen_rng": self.gen.get_state(),
-            "np_rng": self.rng.bit_generator.state,
-            "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
-                         "episodes": self.episodes, "ep_return": self.ep_return,
-                         "ep_length": self.ep_length},
-            "obs": None if self.obs is None else np.asarray(self.obs).tolist(),
-            "state": None if self.state is None else np.asarray(self.state).tolist(),
+            **self._loop_state(),
             "extra": self.extra_state(),
             "env": pickle_env(self._base_env),
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore a :meth:`state_dict`; ValueError when it belongs to a different setup."""
-        mine = {"algo": self.algo, "config": self.config.to_dict(),
-                "actor_name": self.actor_name, "actor_options": jsonable(self.actor_options),
-                "dims": (self.obs_dim, self.act_dim)}
-        for key, expected in mine.items():
-            got = state.get(key)
-            if key == "dims" and got is not None:
-                got = tuple(got)
-            if got != expected:
-                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
-                                 f"this run has {expected!r}")
-        try:
-            for name in ("actor", "value", "value_target"):
-                getattr(self, name).load_state_dict(state[name])
-            self.actor_opt.load_state_dict(state["actor_opt"])
-            self.critic_opt.load_state_dict(state["critic_opt"])
-        except (RuntimeError, KeyError, ValueError) as exc:
-            raise ValueError(f"checkpoint mismatch: cannot load networks ({exc})") from None
+        self._check_identity(state, {
+            "algo": self.algo, "config": self.config.to_dict(), "actor_name": self.actor_name,
+            "actor_options": jsonable(self.actor_options), "dims": (self.obs_dim, self.act_dim)})
+        self._load_networks(state, ("actor", "value", "value_target"))
         self.buffer.load_state_dict(state["buffer"])
-        self.gen.set_state(state["gen_rng"])
-        self.rng.bit_generator.state = state["np_rng"]
-        c = state["counters"]
-        self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
-        self.episodes = int(c["episodes"])
-        self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
         self.load_extra_state(state.get("extra", {}))
-        if state.get("env") is not None:
-            self._base_env = pickle.loads(state["env"])
-            self.env = normalised_actions(self._base_env)
-            self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
-            self.state = None if state["state"] is None else np.asarray(state["state"])
-        else:  # not picklable: start a new episode from a seed fixed by the step count
-            self._reset(self.seed + self.global_step)
-            self.ep_return, self.ep_length = 0.0, 0
+        self._load_loop_state(state)

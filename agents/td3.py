@@ -1,8 +1,11 @@
 """TD3 (Fujimoto, van Hoof and Meger 2018) with a pluggable actor and smoothing methods.
 
 Read top to bottom: the configuration (defaults = the LipsNet paper's table 13), the TD target,
-then the agent: acting (uniform random for ``random_steps``, then the actor plus Gaussian
-exploration noise) and the update, written as in CleanRL's ``td3_continuous_action.py`` and
+then the agent. Its interaction loop (uniform random actions for ``random_steps``, then the
+actor plus Gaussian exploration noise; episode bookkeeping; ``iteration`` / ``learn``) is
+:class:`agents.off_policy.OffPolicyAgent`'s, shared with the model-based agents; here are what
+a step stores (the transition with the methods' fields) and the update, written as in
+CleanRL's ``td3_continuous_action.py`` and
 SB3's ``TD3.train``: the clipped double-Q target with target policy smoothing, the critic loss
 ``MSE(Q1, y) + MSE(Q2, y)`` and its ``backward()`` / ``step()``, then every ``policy_delay``
 updates the actor loss ``-mean Q1(s, pi(s))`` and its ``backward()`` / ``step()`` and the Polyak
@@ -31,16 +34,15 @@ from __future__ import annotations
 
 import copy
 import math
-import pickle
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.actors import ActorFactory, DeterministicActing, build_actor, resolve_actor_options
+from agents.actors import ActorFactory, build_actor, resolve_actor_options
 from agents.buffer import ReplayBuffer
 from agents.checkpoint import jsonable, pickle_env
 from agents.envs import (
@@ -52,10 +54,11 @@ from agents.envs import (
 )
 from agents.methods import SmoothingMethod, UpdateContext, make_method
 from agents.networks import TwinCritic
+from agents.off_policy import OffPolicyAgent, OffPolicyConfig
 
 
 @dataclass
-class TD3Config:
+class TD3Config(OffPolicyConfig):
     """Every TD3 hyperparameter; the defaults are the paper's table 13 (appendix H)."""
 
     buffer_size: int = 1_000_000  # replay buffer capacity
@@ -102,25 +105,7 @@ class TD3Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        if self.learning_starts > self.buffer_size:
-            raise ValueError(f"learning_starts ({self.learning_starts}) must not exceed "
-                             f"buffer_size ({self.buffer_size}): updates would never start")
-        if not self.critic_hidden_sizes or any(s <= 0 for s in self.critic_hidden_sizes):
-            raise ValueError(f"critic_hidden_sizes must be positive, got "
-                             f"{self.critic_hidden_sizes}")
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["critic_hidden_sizes"] = list(self.critic_hidden_sizes)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> TD3Config:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"unknown TD3Config field(s) {unknown}; valid: {sorted(names)}")
-        return cls(**dict(d))
+        self._validate_loop_fields()
 
 
 def td_target(
@@ -133,7 +118,7 @@ def td_target(
 # -- the agent --------------------------------------------------------------------------------
 
 
-class TD3(DeterministicActing):
+class TD3(OffPolicyAgent):
     """TD3 on any Gymnasium env with a bounded Box action space.
 
     Args:
@@ -190,12 +175,7 @@ class TD3(DeterministicActing):
         self.critic = TwinCritic(self.obs_dim, self.act_dim, cfg.critic_hidden_sizes
                                  ).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        groups_fn = getattr(self.actor, "param_groups", None)  # e.g. LipsNet's K(x) rate
-        actor_groups = (groups_fn(cfg.actor_lr, cfg.k_lr) if callable(groups_fn)
-                        else [{"params": list(self.actor.parameters()), "lr": cfg.actor_lr}])
-        self.actor_opt = torch.optim.Adam(actor_groups, lr=cfg.actor_lr, fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr,
-                                           fused=True)
+        self._make_optimizers(self.critic)
         # Flat lists for the Polyak update (one _foreach_lerp_ over actor and critic) and for
         # freezing the critic during the actor's backward.
         self._critic_params = list(self.critic.parameters())
@@ -210,69 +190,32 @@ class TD3(DeterministicActing):
         self.gen = torch.Generator().manual_seed(self.seed)  # sampling + target noise
         self.rng = np.random.default_rng(self.seed)  # random + exploration actions
 
-        # Acting state: a (1, obs_dim) CPU tensor whose numpy view receives each observation.
-        self._obs_t = torch.zeros((1, self.obs_dim))
-        self._obs_np = self._obs_t.numpy()
-        self.obs: np.ndarray | None = None  # current observation, None before the first reset
-        self.prev_obs: np.ndarray | None = None  # the one before (= obs at an episode's start)
-        self.global_step = 0
-        self.n_updates = 0
-        self.episodes = 0
-        self.ep_return = 0.0
-        self.ep_length = 0
-        self.last_losses: dict[str, torch.Tensor] = {}
-        self._last_obs_batch: torch.Tensor | None = None
+        self._init_loop()
+        self.prev_obs: np.ndarray | None = None  # the one before obs (= obs at an episode start)
 
-    # -- acting -----------------------------------------------------------------------------
+    # -- the loop's hooks (agents.off_policy) -----------------------------------------------
 
-    @torch.no_grad()
-    def _act(self, obs: np.ndarray) -> np.ndarray:
-        self._obs_np[0] = obs
-        return self.actor(self._obs_t.to(self.device))[0].cpu().numpy()
-
-    def _reset(self, seed: int | None = None) -> None:
-        self.obs, _ = self.env.reset(seed=seed)
+    def _begin_episode(self, info: Mapping[str, Any]) -> None:
         self.prev_obs = self.obs
 
-    def collect(self, n_steps: int) -> list[dict[str, float]]:
-        """Take ``n_steps`` env steps, storing transitions; returns the finished episodes."""
-        cfg, env, buf, rng = self.config, self.env, self.buffer, self.rng
-        if self.obs is None:
-            self._reset(seed=self.seed)
-        self.actor.eval()
-        finished: list[dict[str, float]] = []
-        for _ in range(n_steps):
-            if self.global_step < cfg.random_steps:
-                action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-            else:
-                action = self._act(self.obs)
-                if cfg.exploration_noise > 0:
-                    action = action + rng.normal(0.0, cfg.exploration_noise, self.act_dim)
-                action = np.clip(action, -1.0, 1.0, dtype=np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            buf.add(self.obs, action, float(reward), bool(terminated), next_obs, self.prev_obs)
-            self.global_step += 1
-            self.ep_return += float(reward)
-            self.ep_length += 1
-            if terminated or truncated:
-                finished.append(self._episode_record(info, bool(terminated)))
-                self.episodes += 1
-                self.ep_return, self.ep_length = 0.0, 0
-                self._reset()
-            else:
-                self.prev_obs, self.obs = self.obs, next_obs
-        return finished
+    def _advance(self, next_obs: np.ndarray, info: Mapping[str, Any]) -> None:
+        self.prev_obs, self.obs = self.obs, next_obs
 
-    def _episode_record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, float]:
-        rec = {"step": self.global_step, "episode": self.episodes + 1,
-               "return": self.ep_return, "length": self.ep_length,
-               "terminated": float(terminated)}
-        smooth = info.get("smoothness")
-        if isinstance(smooth, Mapping):
-            for key in ("fluctuation", "sm"):
-                if key in smooth:
-                    rec[key] = float(smooth[key])
-        return rec
+    def _store(self, action: np.ndarray, reward: float, terminated: bool,
+               next_obs: np.ndarray) -> None:
+        """The transition, with the previous observation for the methods' buffer fields."""
+        self.buffer.add(self.obs, action, reward, terminated, next_obs, self.prev_obs)
+
+    def _gradient_steps(self, n_steps: int) -> int:
+        """``gradient_steps`` updates per ``train_freq`` env steps (fewer in a short last one)."""
+        return n_steps * self.config.gradient_steps // self.config.train_freq
+
+    def _episode_state(self) -> dict[str, Any]:
+        return {"prev_obs": None if self.prev_obs is None else np.asarray(self.prev_obs).tolist()}
+
+    def _load_episode_state(self, state: Mapping[str, Any]) -> None:
+        prev = state.get("prev_obs", state["obs"])
+        self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
 
     # -- learning ---------------------------------------------------------------------------
 
@@ -364,44 +307,6 @@ class TD3(DeterministicActing):
                 terms.append(term)
         return terms
 
-    def iteration(self, total_steps: int) -> list[dict[str, float]]:
-        """One iteration: up to ``train_freq`` env steps, then the matching updates."""
-        cfg = self.config
-        n = min(cfg.train_freq, total_steps - self.global_step)
-        finished = self.collect(n)
-        if len(self.buffer) >= max(cfg.learning_starts, 1):
-            self.update(n * cfg.gradient_steps // cfg.train_freq)
-        return finished
-
-    def learn(
-        self, total_steps: int,
-        callback: Callable[[TD3, list[dict[str, float]]], bool | None] | None = None,
-    ) -> TD3:
-        """Train until ``global_step == total_steps``; ``callback`` returning False stops early.
-
-        The callback runs after every iteration (the only points where the state is complete).
-        """
-        if int(total_steps) < 0:
-            raise ValueError(f"total_steps must be >= 0, got {total_steps}")
-        while self.global_step < total_steps:
-            finished = self.iteration(int(total_steps))
-            if callback is not None and callback(self, finished) is False:
-                break
-        return self
-
-    def lipschitz_stats(self) -> dict[str, float]:
-        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
-        fn = getattr(self.actor, "lipschitz", None)
-        if fn is None or self._last_obs_batch is None:
-            return {}
-        try:
-            with torch.no_grad():
-                k = fn(self._last_obs_batch).reshape(-1)
-        except (AttributeError, NotImplementedError):
-            return {}
-        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
-                "k_min": float(k.min()), "k_max": float(k.max())}
-
     # -- state ------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
@@ -422,55 +327,20 @@ class TD3(DeterministicActing):
             "critic_opt": self.critic_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
             "torch_rng": torch.get_rng_state(),
-            "gen_rng": self.gen.get_state(),
-            "np_rng": self.rng.bit_generator.state,
-            "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
-                         "episodes": self.episodes, "ep_return": self.ep_return,
-                         "ep_length": self.ep_length},
-            "obs": None if self.obs is None else np.asarray(self.obs).tolist(),
-            "prev_obs": None if self.prev_obs is None else np.asarray(self.prev_obs).tolist(),
+            **self._loop_state(),
             "env": env_bytes,
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore a :meth:`state_dict`; ValueError when it belongs to a different setup."""
-        mine = {"config": self.config.to_dict(), "actor_name": self.actor_name,
-                "actor_options": jsonable(self.actor_options),
-                "methods": method_records(self.methods),
-                "dims": (self.obs_dim, self.act_dim)}
-        for key, expected in mine.items():
-            got = state.get(key, [] if key == "methods" else None)
-            if key == "dims" and got is not None:
-                got = tuple(got)
-            if got != expected:
-                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
-                                 f"this run has {expected!r}")
-        try:
-            for name in ("actor", "actor_target", "critic", "critic_target"):
-                getattr(self, name).load_state_dict(state[name])
-            self.actor_opt.load_state_dict(state["actor_opt"])
-            self.critic_opt.load_state_dict(state["critic_opt"])
-        except (RuntimeError, KeyError, ValueError) as exc:
-            raise ValueError(f"checkpoint mismatch: cannot load networks ({exc})") from None
+        self._check_identity(state, {
+            "config": self.config.to_dict(), "actor_name": self.actor_name,
+            "actor_options": jsonable(self.actor_options),
+            "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)})
+        self._load_networks(state, ("actor", "actor_target", "critic", "critic_target"))
         self.buffer.load_state_dict(state["buffer"])
         torch.set_rng_state(state["torch_rng"])
-        self.gen.set_state(state["gen_rng"])
-        self.rng.bit_generator.state = state["np_rng"]
-        c = state["counters"]
-        self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
-        self.episodes = int(c["episodes"])
-        self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
-        if state.get("env") is not None:
-            self._base_env = pickle.loads(state["env"])
-            self.env = normalised_actions(self._base_env)
-            self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
-            prev = state.get("prev_obs", state["obs"])
-            self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
-        else:
-            # The env could not be pickled: abandon the in-progress episode and start a new one
-            # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
-            self._reset(seed=self.seed + self.global_step)
-            self.ep_return, self.ep_length = 0.0, 0
+        self._load_loop_state(state)
 
 
 

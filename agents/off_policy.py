@@ -1,0 +1,375 @@
+"""The off-policy interaction loop, written once for TD3 and the model-based agents.
+
+TD3 (:mod:`agents.td3`) and INFADP / SPIL (:mod:`agents.model_based`) train the same way:
+take ``train_freq`` env steps, store what each step saw in a replay buffer, then make a batch
+of updates from it; checkpoints happen only between such iterations, where the whole state is
+known. :class:`OffPolicyAgent` owns that loop and everything around it:
+
+* acting: ``random_steps`` uniformly random actions in ``[-1, 1]``, then the deterministic
+  actor plus Gaussian exploration noise (when ``exploration_noise > 0``), clipped to
+  ``[-1, 1]`` (the env is wrapped with ``RescaleAction`` onto its own bounds);
+* episode bookkeeping (return, length, count) and one record per finished episode, with the
+  ``smoothness`` scores the fluctuation wrapper puts in the last ``info``;
+* ``iteration`` / ``learn``, the learning-rate schedule, and the loop's part of
+  ``state_dict`` / ``load_state_dict`` (counters, current observation, random streams, env).
+
+The algorithms differ only at these points, which subclasses override:
+
+* :meth:`~OffPolicyAgent._begin_episode` and :meth:`~OffPolicyAgent._advance`: what the agent
+  keeps beside the current observation (TD3: the previous observation, for the methods'
+  buffer fields; the model-based agents: the clean model state);
+* :meth:`~OffPolicyAgent._store`: what a step stores (TD3: the transition with its methods'
+  fields; the model-based agents: ``(observation, clean state)`` where the step started);
+* :meth:`~OffPolicyAgent._exploration_noise`: the noise in normalised units (TD3's std is in
+  normalised units, the model-based agents' in the env's units);
+* :meth:`~OffPolicyAgent._gradient_steps`: how many updates follow ``n`` env steps, and
+  :meth:`~OffPolicyAgent.update`, the updates themselves;
+* :meth:`~OffPolicyAgent._episode_state` / :meth:`~OffPolicyAgent._load_episode_state`: the
+  checkpoint of what ``_begin_episode`` keeps.
+
+Random draws happen in one fixed order (the numpy Generator ``rng`` for random and exploration
+actions, one draw per step; the torch Generator ``gen`` for the updates), so a seed fixes the
+run and a checkpoint continues it exactly.
+
+Learning-rate schedule (``config.lr_schedule``, when the config has one): ``"constant"`` leaves
+the optimizers' rates alone; ``"linear"`` sets every rate of the actor and critic optimizers,
+before each iteration's updates, to ``initial * (1 - (1 - lr_final_fraction) * progress)`` with
+``progress = global_step / total_steps`` of the :meth:`~OffPolicyAgent.learn` call (SB3's
+``1 - progress_remaining``, linear schedule). The rate is a function of the step alone, so a
+resumed run has the rates of the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import pickle
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, fields
+from typing import Any, TypeVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from agents.actors import DeterministicActing
+from agents.envs import normalised_actions
+
+LR_SCHEDULES = ("constant", "linear")
+
+_C = TypeVar("_C", bound="OffPolicyConfig")
+_A = TypeVar("_A", bound="OffPolicyAgent")
+
+
+class OffPolicyConfig:
+    """What the off-policy agents' config dataclasses share: the checks of the fields the loop
+    relies on, and ``to_dict`` / ``from_dict`` (config.json, checkpoints).
+
+    Tuple fields become lists in ``to_dict`` (JSON has no tuples); ``from_dict`` rejects
+    unknown keys with a ValueError naming them, and fills absent ones with their defaults.
+    """
+
+    buffer_size: int
+    learning_starts: int
+    critic_hidden_sizes: tuple[int, ...]
+
+    def _validate_loop_fields(self) -> None:
+        """ValueError unless updates can start and the critic has a shape (after the
+        per-field type checks of the subclass's ``validate``)."""
+        if self.learning_starts > self.buffer_size:
+            raise ValueError(f"learning_starts ({self.learning_starts}) must not exceed "
+                             f"buffer_size ({self.buffer_size}): updates would never start")
+        if not self.critic_hidden_sizes or any(s <= 0 for s in self.critic_hidden_sizes):
+            raise ValueError(f"critic_hidden_sizes must be positive, got "
+                             f"{self.critic_hidden_sizes}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)  # type: ignore[call-overload]
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls: type[_C], d: Mapping[str, Any]) -> _C:
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; valid: {sorted(names)}")
+        return cls(**dict(d))
+
+
+def scheduled_lr(initial: float, schedule: str, final_fraction: float, progress: float
+                 ) -> float:
+    """The rate at ``progress`` in [0, 1] of a run: ``initial`` for ``"constant"``,
+    ``initial * (1 - (1 - final_fraction) * progress)`` for ``"linear"``."""
+    if schedule == "constant":
+        return initial
+    if schedule == "linear":
+        return initial * (1.0 - (1.0 - final_fraction) * min(max(progress, 0.0), 1.0))
+    raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+
+
+class OffPolicyAgent(DeterministicActing):
+    """The interaction loop and episode bookkeeping of an off-policy agent (module doc).
+
+    A subclass's ``__init__`` sets ``config`` (with ``random_steps``, ``exploration_noise``,
+    ``train_freq``, ``gradient_steps``, ``learning_starts``), ``env`` / ``_base_env``,
+    ``obs_dim`` / ``act_dim``, ``actor``, ``actor_opt`` / ``critic_opt``, ``buffer``, ``rng``
+    (numpy), ``gen`` (torch), ``seed`` and ``device``, then calls :meth:`_init_loop`.
+    """
+
+    config: Any
+    env: gym.Env
+    _base_env: gym.Env
+    obs_dim: int
+    act_dim: int
+    buffer: Any
+    rng: np.random.Generator
+    gen: torch.Generator
+    seed: int
+    device: torch.device
+    actor_opt: torch.optim.Optimizer
+    critic_opt: torch.optim.Optimizer
+
+    def _make_optimizers(self, critic: nn.Module) -> None:
+        """``actor_opt`` and ``critic_opt``: Adam at ``actor_lr`` (and ``k_lr`` for LipsNet's
+        K(x), through the actor's ``param_groups``) and ``critic_lr``. Fused: torch's
+        one-kernel CPU Adam (the same arithmetic, less per-step overhead)."""
+        cfg = self.config
+        groups_fn = getattr(self.actor, "param_groups", None)
+        actor_groups = (groups_fn(cfg.actor_lr, cfg.k_lr) if callable(groups_fn)
+                        else [{"params": list(self.actor.parameters()), "lr": cfg.actor_lr}])
+        self.actor_opt = torch.optim.Adam(actor_groups, lr=cfg.actor_lr, fused=True)
+        self.critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr, fused=True)
+
+    def _init_loop(self) -> None:
+        """The acting state and counters of a new agent (after the optimizers exist)."""
+        # a (1, obs_dim) CPU tensor whose numpy view receives each observation
+        self._obs_t = torch.zeros((1, self.obs_dim))
+        self._obs_np = self._obs_t.numpy()
+        self.obs: np.ndarray | None = None  # current observation, None before the first reset
+        self.global_step = 0
+        self.n_updates = 0
+        self.episodes = 0
+        self.ep_return = 0.0
+        self.ep_length = 0
+        self.last_losses: dict[str, torch.Tensor] = {}
+        self._last_obs_batch: torch.Tensor | None = None
+        #: each optimizer's param-group rates as built (the schedule's starting points)
+        self._initial_lrs = [[float(g["lr"]) for g in opt.param_groups]
+                             for opt in self._scheduled_optimizers()]
+
+    # -- what the algorithms define -------------------------------------------------------------
+
+    def _begin_episode(self, info: Mapping[str, Any]) -> None:
+        """After a reset (``self.obs`` is the first observation): set the companion state."""
+
+    def _advance(self, next_obs: np.ndarray, info: Mapping[str, Any]) -> None:
+        """After a step that did not end the episode: make ``next_obs`` the current one."""
+        self.obs = next_obs
+
+    def _store(self, action: np.ndarray, reward: float, terminated: bool,
+               next_obs: np.ndarray) -> None:  # pragma: no cover - agents define it
+        """Store the step just taken from ``self.obs`` (called before ``_advance``)."""
+        raise NotImplementedError
+
+    def _exploration_noise(self) -> np.ndarray:
+        """One step's Gaussian exploration noise in normalised action units (float64)."""
+        return self.rng.normal(0.0, self.config.exploration_noise, self.act_dim)
+
+    def _gradient_steps(self, n_steps: int) -> int:
+        """How many updates follow ``n_steps`` env steps (``gradient_steps`` per iteration)."""
+        return self.config.gradient_steps if n_steps > 0 else 0
+
+    def update(self, n_updates: int) -> None:  # pragma: no cover - agents define it
+        raise NotImplementedError
+
+    def _episode_state(self) -> dict[str, Any]:
+        """The checkpoint of what :meth:`_begin_episode` / :meth:`_advance` keep."""
+        return {}
+
+    def _load_episode_state(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`_episode_state` (the checkpoint held a pickled env)."""
+
+    # -- acting -------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        self._obs_np[0] = obs
+        return self.actor(self._obs_t.to(self.device))[0].cpu().numpy()
+
+    def _reset(self, seed: int | None = None) -> None:
+        self.obs, info = self.env.reset(seed=seed)
+        self._begin_episode(info)
+
+    def collect(self, n_steps: int) -> list[dict[str, float]]:
+        """Take ``n_steps`` env steps, storing each; returns the finished episodes' records."""
+        cfg, env, rng = self.config, self.env, self.rng
+        if self.obs is None:
+            self._reset(seed=self.seed)
+        self.actor.eval()
+        finished: list[dict[str, float]] = []
+        for _ in range(n_steps):
+            if self.global_step < cfg.random_steps:
+                action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+            else:
+                action = self._act(self.obs)
+                if cfg.exploration_noise > 0:
+                    action = action + self._exploration_noise()
+                action = np.clip(action, -1.0, 1.0, dtype=np.float32)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            self._store(action, float(reward), bool(terminated), next_obs)
+            self.global_step += 1
+            self.ep_return += float(reward)
+            self.ep_length += 1
+            if terminated or truncated:
+                finished.append(self._episode_record(info, bool(terminated)))
+                self.episodes += 1
+                self.ep_return, self.ep_length = 0.0, 0
+                self._reset()
+            else:
+                self._advance(next_obs, info)
+        return finished
+
+    def _episode_record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, float]:
+        rec = {"step": self.global_step, "episode": self.episodes + 1,
+               "return": self.ep_return, "length": self.ep_length,
+               "terminated": float(terminated)}
+        smooth = info.get("smoothness")
+        if isinstance(smooth, Mapping):
+            for key in ("fluctuation", "sm"):
+                if key in smooth:
+                    rec[key] = float(smooth[key])
+        return rec
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def iteration(self, total_steps: int) -> list[dict[str, float]]:
+        """One iteration: up to ``train_freq`` env steps, then the matching updates (once the
+        buffer holds ``learning_starts`` entries, and at least one)."""
+        cfg = self.config
+        n = min(cfg.train_freq, total_steps - self.global_step)
+        finished = self.collect(n)
+        n_updates = self._gradient_steps(n)
+        if len(self.buffer) >= max(cfg.learning_starts, 1) and n_updates > 0:
+            self._apply_lr_schedule(total_steps)
+            self.actor.train()
+            self.update(n_updates)
+        return finished
+
+    def learn(self: _A, total_steps: int,
+              callback: Callable[[_A, list[dict[str, float]]], bool | None] | None = None
+              ) -> _A:
+        """Train until ``global_step == total_steps``; ``callback`` returning False stops early.
+
+        The callback runs after every iteration (the only points where the state is complete).
+        """
+        if isinstance(total_steps, bool) or int(total_steps) < 0:
+            raise ValueError(f"total_steps must be >= 0, got {total_steps}")
+        while self.global_step < total_steps:
+            finished = self.iteration(int(total_steps))
+            if callback is not None and callback(self, finished) is False:
+                break
+        return self
+
+    # -- learning rates -----------------------------------------------------------------------
+
+    def _scheduled_optimizers(self) -> list[torch.optim.Optimizer]:
+        """The optimizers whose rates the schedule sets: the actor's and the critic's."""
+        return [self.actor_opt, self.critic_opt]
+
+    def learning_rates(self, total_steps: int) -> list[list[float]]:
+        """Each scheduled optimizer's param-group rates at ``global_step`` of ``total_steps``."""
+        cfg = self.config
+        schedule = getattr(cfg, "lr_schedule", "constant")
+        final = float(getattr(cfg, "lr_final_fraction", 1.0))
+        progress = self.global_step / total_steps if total_steps > 0 else 1.0
+        return [[scheduled_lr(lr, schedule, final, progress) for lr in lrs]
+                for lrs in self._initial_lrs]
+
+    def _apply_lr_schedule(self, total_steps: int) -> None:
+        """Set the rates of :meth:`learning_rates` (nothing to do for ``"constant"``)."""
+        if getattr(self.config, "lr_schedule", "constant") == "constant":
+            return
+        for opt, lrs in zip(self._scheduled_optimizers(), self.learning_rates(total_steps),
+                            strict=True):
+            for group, lr in zip(opt.param_groups, lrs, strict=True):
+                group["lr"] = lr
+
+    # -- what training logs -------------------------------------------------------------------
+
+    def lipschitz_stats(self) -> dict[str, float]:
+        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
+        fn = getattr(self.actor, "lipschitz", None)
+        if fn is None or self._last_obs_batch is None:
+            return {}
+        try:
+            with torch.no_grad():
+                k = fn(self._last_obs_batch).reshape(-1)
+        except (AttributeError, NotImplementedError):
+            return {}
+        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
+                "k_min": float(k.min()), "k_max": float(k.max())}
+
+    def training_scalars(self) -> dict[str, float]:
+        """The algorithm's own training scalars beyond losses and K(x) (logged by
+        ``agents.train`` to progress.csv and TensorBoard); none by default."""
+        return {}
+
+    # -- state --------------------------------------------------------------------------------
+
+    def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
+        """ValueError unless ``state`` has ``mine``'s values (the run's identity).
+
+        The checkpoint's config is read back through the config class first, so that one
+        written before a field existed compares equal with that field at its default.
+        """
+        for key, expected in mine.items():
+            got = state.get(key, [] if key == "methods" else None)
+            if key == "dims" and got is not None:
+                got = tuple(got)
+            if key == "config" and isinstance(got, Mapping):
+                with contextlib.suppress(TypeError, ValueError):  # if so, compared as it is
+                    got = type(self.config).from_dict(got).to_dict()
+            if got != expected:
+                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
+                                 f"this run has {expected!r}")
+
+    def _load_networks(self, state: Mapping[str, Any], names: tuple[str, ...]) -> None:
+        """Load the modules ``names`` and both optimizers; ValueError if they do not fit."""
+        try:
+            for name in names:
+                getattr(self, name).load_state_dict(state[name])
+            self.actor_opt.load_state_dict(state["actor_opt"])
+            self.critic_opt.load_state_dict(state["critic_opt"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise ValueError(f"checkpoint mismatch: cannot load networks ({exc})") from None
+
+    def _loop_state(self) -> dict[str, Any]:
+        """The loop's part of ``state_dict``: random streams, counters, observations."""
+        return {
+            "gen_rng": self.gen.get_state(),
+            "np_rng": self.rng.bit_generator.state,
+            "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
+                         "episodes": self.episodes, "ep_return": self.ep_return,
+                         "ep_length": self.ep_length},
+            "obs": None if self.obs is None else np.asarray(self.obs).tolist(),
+            **self._episode_state(),
+        }
+
+    def _load_loop_state(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`_loop_state` and the env (``state["env"]``, pickled when it could be)."""
+        self.gen.set_state(state["gen_rng"])
+        self.rng.bit_generator.state = state["np_rng"]
+        c = state["counters"]
+        self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
+        self.episodes = int(c["episodes"])
+        self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
+        if state.get("env") is not None:
+            self._base_env = pickle.loads(state["env"])
+            self.env = normalised_actions(self._base_env)
+            self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
+            self._load_episode_state(state)
+        else:
+            # The env could not be pickled: abandon the in-progress episode and start a new one
+            # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
+            self._reset(seed=self.seed + self.global_step)
+            self.ep_return, self.ep_length = 0.0, 0
