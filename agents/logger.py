@@ -22,10 +22,12 @@ PROGRESS_NAME = "progress.csv"
 EVAL_CSV_NAME = "eval.csv"
 TB_DIR = "tb"
 
-#: progress.csv columns (empty cell = not applicable, e.g. k_* for an MLP actor).
+#: progress.csv columns (empty cell = not applicable, e.g. k_* for an MLP actor; p_hat to
+#: constraint_weight are SPIL's chance-constraint scalars, agents.spil).
 CSV_COLUMNS = ("step", "episode", "return", "length", "terminated", "fluctuation", "sm",
                "critic_loss", "actor_loss", "k_mean", "k_std", "k_min", "k_max",
-               "steps_per_s", "time_s")
+               "p_hat", "multiplier", "multiplier_integral", "reward_weight",
+               "constraint_weight", "steps_per_s", "time_s")
 
 #: eval.csv columns: one periodic deterministic evaluation per row.
 EVAL_COLUMNS = ("step", "return_mean", "return_std", "fluctuation_mean", "fluctuation_std",
