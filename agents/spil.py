@@ -119,6 +119,10 @@ class SeparatedPIMultiplier:
         lam = c.ki * self.integral + c.kp * delta_p + c.kd * delta_d
         self.value = min(max(lam, 0.0), c.multiplier_max)
         self.p_prev = p_hat
+        return self.weights()
+
+    def weights(self) -> tuple[float, float]:
+        """``(w_r, w_c) = (1 / (1 + lambda), lambda / (1 + lambda))`` at the current lambda."""
         return 1.0 / (1.0 + self.value), self.value / (1.0 + self.value)
 
     def state_dict(self) -> dict[str, float]:
@@ -147,7 +151,6 @@ class SPIL(ModelBasedAgent):
                              "none (use INFADP)")
         self.multiplier = SeparatedPIMultiplier(self.config)
         self.p_hat = 1.0
-        self.last_stats: dict[str, float] = {}
 
     def value_loss_and_safety(self, obs: torch.Tensor, state: torch.Tensor
                               ) -> tuple[torch.Tensor, torch.Tensor, float]:
@@ -185,8 +188,21 @@ class SPIL(ModelBasedAgent):
             self.n_updates += 1
         self.last_losses["critic"] = loss_v.detach()
         self.last_losses["actor"] = loss_pi.detach()
-        self.last_stats = {"p_hat": self.p_hat, "multiplier": self.multiplier.value}
         self._last_obs_batch = obs
+
+    def training_scalars(self) -> dict[str, float]:
+        """After the latest update: ``p_hat``, the multiplier lambda, its integral and the
+        objective's weights (what the next policy step would use); {} before any update.
+
+        A function of the checkpointed state, so a resumed run logs what the uninterrupted
+        one did.
+        """
+        if self.n_updates == 0:
+            return {}
+        w_r, w_c = self.multiplier.weights()
+        return {"p_hat": self.p_hat, "multiplier": self.multiplier.value,
+                "multiplier_integral": self.multiplier.integral, "reward_weight": w_r,
+                "constraint_weight": w_c}
 
     def extra_state(self) -> dict[str, Any]:
         return {"multiplier": self.multiplier.state_dict(), "p_hat": self.p_hat}

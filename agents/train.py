@@ -108,8 +108,10 @@ class Algorithm(NamedTuple):
 
 #: ``--algo`` name -> its agent and config classes. An agent takes ``(env, actor,
 #: actor_options, config, seed, methods=..., device=...)`` and has ``learn``, ``iteration``,
-#: ``policy``, ``predict``, ``state_dict`` / ``load_state_dict`` and ``global_step``; its
-#: config is a dataclass with ``to_dict`` / ``from_dict``. Adding one is one entry here.
+#: ``policy``, ``predict``, ``state_dict`` / ``load_state_dict``, ``global_step`` and what is
+#: logged: ``last_losses``, ``lipschitz_stats()``, ``training_scalars()`` (e.g. SPIL's p_hat
+#: and multiplier); its config is a dataclass with ``to_dict`` / ``from_dict``. Adding one is
+#: one entry here.
 ALGORITHMS: dict[str, Algorithm] = {
     "td3": Algorithm("agents.td3", "TD3", "TD3Config"),
     "infadp": Algorithm("agents.infadp", "INFADP", "INFADPConfig"),
@@ -793,7 +795,8 @@ class Run:
         def callback(agent: Any, finished: list[dict[str, float]]) -> bool:
             now = time.perf_counter()
             sps = (agent.global_step - last["step"]) / max(now - last["t"], 1e-9)
-            train_stats = {f"{k}_loss": float(v) for k, v in agent.last_losses.items()}
+            train_stats = {**{f"{k}_loss": float(v) for k, v in agent.last_losses.items()},
+                           **agent.training_scalars()}
             for rec in finished:
                 self.returns.append(rec["return"])
                 if "fluctuation" in rec:

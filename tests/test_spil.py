@@ -1,9 +1,13 @@
-"""SPIL: indicator, multiplier and losses against hand computations; resume; bad input."""
+"""SPIL: indicator, multiplier and losses against hand computations; resume; bad input;
+the training scalars in progress.csv and TensorBoard."""
 
 from __future__ import annotations
 
+import csv
 import io
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +16,8 @@ from torch import nn
 
 from agents.envs import make_env
 from agents.spil import SPIL, SeparatedPIMultiplier, SPILConfig, smooth_indicator
+from agents.train import RunConfig, make_agent
+from agents.train import main as train_main
 from smoothgym.dynamics import vehicle as veh
 
 SINE = "SmoothGym/VehicleSine-v0"
@@ -175,3 +181,66 @@ def test_defaults_are_table_10() -> None:
     assert (c.prediction_steps, c.tau, c.actor_lr, c.k_lr, c.critic_lr, c.exploration_noise,
             c.batch_size, c.buffer_size, c.learning_starts, c.train_freq) == \
         (10, 0.005, 3e-4, 1e-4, 3e-4, 0.2, 64, 100_000, 1000, 8)
+
+
+SCALARS = ("p_hat", "multiplier", "multiplier_integral", "reward_weight", "constraint_weight")
+
+
+def test_training_scalars_reach_progress_csv_and_tensorboard(tmp_path: Path) -> None:
+    """Every progress.csv row and TensorBoard ``train/*`` point holds p_hat, lambda, its
+    integral and the weights of the agent's state at that step; empty before any update."""
+    out = tmp_path / "run"
+    assert train_main(["--env", SINE, "--algo", "spil", "--actor", "mlp", "--actor-hidden", "8",
+                       "--critic-hidden", "8", "8", "--total-steps", "160", "--seed", "3",
+                       "--learning-starts", "32", "--batch-size", "8", "--prediction-steps",
+                       "3", "--chance-threshold", "0.25", "--log-every", "8",
+                       "--eval-episodes", "0", "--no-progress", "--out", str(out)]) == 0
+    # The agent's own state after every iteration, from the same seeded run.
+    run = RunConfig.from_dict(json.loads((out / "config.json").read_text()))
+    states: dict[int, dict[str, float]] = {}
+
+    def record(agent: SPIL, _finished: object) -> None:
+        lam = agent.multiplier.value
+        states[agent.global_step] = {
+            "n_updates": agent.n_updates, "p_hat": agent.p_hat, "multiplier": lam,
+            "multiplier_integral": agent.multiplier.integral, "reward_weight": 1 / (1 + lam),
+            "constraint_weight": lam / (1 + lam)}
+
+    make_agent(run).learn(run.total_steps, record)
+    assert states[160]["n_updates"] > 0
+
+    with (out / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    cfg = run.td3
+
+    def at_row(row: dict[str, str]) -> dict[str, float]:
+        """The state after the iteration in which the row's episode ended."""
+        return states[-(-int(row["step"]) // cfg.train_freq) * cfg.train_freq]
+
+    # rows before the first update (learning starts at 32) and after it; p* = 0.25 keeps
+    # delta_p within the separation bounds, so the integral moves
+    assert any(at_row(r)["n_updates"] == 0 for r in rows)
+    assert any(at_row(r)["multiplier_integral"] > 0 for r in rows)
+    for row in rows:
+        state = at_row(row)
+        if state["n_updates"] == 0:
+            assert all(row[k] == "" for k in SCALARS)
+            continue
+        logged = {k: float(row[k]) for k in SCALARS}
+        assert logged == pytest.approx({k: state[k] for k in SCALARS}, rel=1e-5, abs=1e-9)
+        # lambda = clip(Ki I + Kp (p* - p_hat), 0, max) (Kd = 0) from the logged values
+        lam = cfg.ki * logged["multiplier_integral"] + cfg.kp * (
+            cfg.chance_threshold - logged["p_hat"])
+        assert logged["multiplier"] == pytest.approx(min(max(lam, 0.0), cfg.multiplier_max),
+                                                     rel=1e-4, abs=1e-4)
+        assert 0.0 <= logged["p_hat"] <= 1.0
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(out / "tb"))
+    events.Reload()
+    for key in SCALARS:
+        points = events.Scalars(f"train/{key}")
+        assert {p.step for p in points} == {s for s, st in states.items() if st["n_updates"]}
+        for p in points:
+            assert p.value == pytest.approx(states[p.step][key], rel=1e-6, abs=1e-9)
