@@ -16,6 +16,13 @@ the env (:mod:`smoothgym.dynamics.models`), so both need the same machinery, gat
   LipsNet whose output is in the env's action units, clipped to the bounds instead of squashed
   by tanh, with the original code's weight initialisation as an option.
 
+Learning rates: constant by default (the paper's tables 9 and 10). ``lr_schedule="linear"``
+decays every rate of the actor and value optimizers (f and K alike) linearly from its
+configured value to ``lr_final_fraction`` (default 0.02, i.e. 1/50) of it at the last update
+of the :meth:`~agents.off_policy.OffPolicyAgent.learn` call, with ``progress = global_step /
+total_steps`` (SB3's linear schedule; see :mod:`agents.off_policy`). A resumed run has the
+rates of the uninterrupted one.
+
 What the policy sees inside a rollout (``rollout_obs``): the original implementation feeds the
 first model step the observation stored in the buffer (the noisy one, under observation noise)
 and every later step the model's own, noise-free, prediction. ``"stored"`` (default) does the
@@ -39,7 +46,7 @@ from torch import nn
 from agents.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
 from agents.checkpoint import jsonable, pickle_env
 from agents.envs import check_action_space, float_observations, normalised_actions
-from agents.off_policy import OffPolicyAgent, OffPolicyConfig
+from agents.off_policy import LR_SCHEDULES, OffPolicyAgent, OffPolicyConfig
 
 ROLLOUT_OBS = ("stored", "clean")
 
@@ -66,12 +73,14 @@ class ModelBasedConfig(OffPolicyConfig):
     critic_lr: float = 8e-5
     critic_hidden_sizes: tuple[int, ...] = (64, 64)  # ReLU
     rollout_obs: str = "stored"  # what the policy sees at the first rollout step (module doc)
+    lr_schedule: str = "constant"  # or "linear": every rate decays over the run (module doc)
+    lr_final_fraction: float = 0.02  # "linear": the final rate as a fraction of the first
 
     _POSITIVE_INTS: ClassVar[tuple[str, ...]] = (
         "buffer_size", "batch_size", "train_freq", "prediction_steps")
     _NON_NEGATIVE_INTS: ClassVar[tuple[str, ...]] = (
         "learning_starts", "random_steps", "gradient_steps")
-    _UNIT_FLOATS: ClassVar[tuple[str, ...]] = ("gamma", "tau")
+    _UNIT_FLOATS: ClassVar[tuple[str, ...]] = ("gamma", "tau", "lr_final_fraction")
     _POSITIVE_FLOATS: ClassVar[tuple[str, ...]] = ("actor_lr", "k_lr", "critic_lr")
     _NON_NEGATIVE_FLOATS: ClassVar[tuple[str, ...]] = ("exploration_noise",)
 
@@ -107,6 +116,9 @@ class ModelBasedConfig(OffPolicyConfig):
         if self.rollout_obs not in ROLLOUT_OBS:
             raise ValueError(f"rollout_obs must be one of {ROLLOUT_OBS}, got "
                              f"{self.rollout_obs!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got "
+                             f"{self.lr_schedule!r}")
 
 
 # -- replay buffer ------------------------------------------------------------------------------

@@ -393,6 +393,9 @@ _MODEL_BASED_HELP = {
         "smooth safety indicator: m2 = factor * m1 / (1 + m1)",
     "indicator_tau": "smooth safety indicator: temperature",
     "policy_bootstrap": "add w_r gamma^n V'(x_n) to the policy objective",
+    "lr_schedule": "learning rates: constant, or linear from each configured rate down to "
+                   "lr_final_fraction of it over --total-steps",
+    "lr_final_fraction": "with --lr-schedule linear: the last update's rate over the first",
 }
 
 

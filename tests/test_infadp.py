@@ -1,9 +1,11 @@
-"""INFADP: losses against hand computations, gradients through the model, resume, bad input."""
+"""INFADP: losses against hand computations, gradients through the model, resume, bad input,
+the learning-rate schedule."""
 
 from __future__ import annotations
 
 import io
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -290,3 +292,100 @@ def test_the_lqr_solution_is_the_fixed_point_of_both_losses() -> None:
         with torch.no_grad():
             agent.actor.weight.mul_(1.1)
         assert agent.policy_loss(x, x).item() > float(-agent.value_target(x).mean())
+
+
+# -- learning-rate schedule -----------------------------------------------------------------
+
+
+def rates(agent: INFADP) -> list[float]:
+    """Every param-group rate of the actor optimizer (f, then K), then the value optimizer."""
+    return [g["lr"] for opt in (agent.actor_opt, agent.critic_opt) for g in opt.param_groups]
+
+
+def test_linear_schedule_rates_match_the_formula() -> None:
+    """lr(s) = lr0 * (1 - (1 - f) * s / total) at each iteration's updates; f * lr0 at the
+    end; rates untouched before learning starts and under the constant schedule."""
+    cfg = small_config(actor_lr=2e-3, k_lr=5e-4, critic_lr=1e-3, lr_schedule="linear",
+                       lr_final_fraction=0.1, learning_starts=24)
+    agent = INFADP(make_env(DI), "lipsnet-l", {"hidden_sizes": [8]}, cfg, seed=1)
+    initial = [2e-3, 5e-4, 1e-3]
+    assert rates(agent) == initial  # f and K groups, then V
+    seen: dict[int, list[float]] = {}
+    agent.learn(96, lambda a, _: seen.update({a.global_step: rates(a)}))
+    assert sorted(seen) == list(range(8, 97, 8))
+    for step, got in seen.items():
+        if step < 24:  # the buffer holds < learning_starts entries: no update, no change
+            assert got == initial
+        else:
+            expected = [lr * (1 - 0.9 * step / 96) for lr in initial]
+            assert got == pytest.approx(expected, rel=1e-12)
+    assert seen[96] == pytest.approx([0.1 * lr for lr in initial], rel=1e-12)
+    assert seen[48] == pytest.approx([0.55 * lr for lr in initial], rel=1e-12)
+
+    const = INFADP(make_env(DI), "lipsnet-l", {"hidden_sizes": [8]},
+                   small_config(actor_lr=2e-3, k_lr=5e-4, critic_lr=1e-3), seed=1).learn(96)
+    assert rates(const) == initial
+
+
+def test_linear_schedule_resume_equals_uninterrupted_run() -> None:
+    cfg = small_config(lr_schedule="linear", lr_final_fraction=0.05, exploration_noise=0.3)
+    opts = {"hidden_sizes": [8]}
+    full = INFADP(make_env(DI, 0.1), "lipsnet-l", opts, cfg, seed=4)
+    full_rates: dict[int, list[float]] = {}
+    full.learn(96, lambda a, _: full_rates.update({a.global_step: rates(a)}))
+    half = INFADP(make_env(DI, 0.1), "lipsnet-l", opts, cfg, seed=4)
+    half.learn(96, lambda a, _: a.global_step < 40)  # stopped early, as a signal would
+    assert half.global_step == 40
+    buf = io.BytesIO()
+    torch.save(half.state_dict(), buf)
+    buf.seek(0)
+    resumed = INFADP(make_env(DI, 0.1), "lipsnet-l", opts, cfg, seed=4)
+    resumed.load_state_dict(torch.load(buf, weights_only=False))
+    assert rates(resumed) == full_rates[40]
+    resumed_rates: dict[int, list[float]] = {}
+    resumed.learn(96, lambda a, _: resumed_rates.update({a.global_step: rates(a)}))
+    assert resumed_rates == {s: r for s, r in full_rates.items() if s > 40}
+    for a, b in zip(full.actor.state_dict().values(), resumed.actor.state_dict().values(),
+                    strict=True):
+        assert torch.equal(a, b)
+    for a, b in zip(full.value.parameters(), resumed.value.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_schedule_flags_and_checkpoints_without_them(tmp_path: Path) -> None:
+    from agents.checkpoint import load_checkpoint
+    from agents.train import main as train_main
+
+    out = tmp_path / "run"
+    common = ["--env", DI, "--actor-hidden", "8", "--critic-hidden", "8", "--total-steps",
+              "64", "--learning-starts", "16", "--eval-episodes", "0", "--no-progress",
+              "--no-tensorboard"]
+    assert train_main([*common, "--algo", "infadp", "--lr-schedule", "linear",
+                       "--lr-final-fraction", "0.05", "--out", str(out)]) == 0
+    ckpt, _ = load_checkpoint(out)
+    assert ckpt["run"]["td3"]["lr_schedule"] == "linear"
+    assert ckpt["run"]["td3"]["lr_final_fraction"] == 0.05
+    cfg = INFADPConfig()
+    got = [g["lr"] for g in ckpt["agent"]["actor_opt"]["param_groups"]] + \
+        [g["lr"] for g in ckpt["agent"]["critic_opt"]["param_groups"]]
+    assert got == pytest.approx([0.05 * cfg.actor_lr, 0.05 * cfg.critic_lr], rel=1e-12)
+    with pytest.raises(SystemExit):  # a model-based flag: td3 keeps its constant rates
+        train_main([*common, "--lr-schedule", "linear", "--out", str(tmp_path / "td3")])
+
+    # A checkpoint written before the schedule fields existed loads (they take defaults).
+    agent = INFADP(make_env(DI), "mlp", config=small_config(), seed=0).learn(16)
+    state = agent.state_dict()
+    state["config"] = {k: v for k, v in state["config"].items() if not k.startswith("lr_")}
+    INFADP(make_env(DI), "mlp", config=small_config(), seed=0).load_state_dict(state)
+    state["config"]["batch_size"] = 9
+    with pytest.raises(ValueError, match="checkpoint mismatch in config"):
+        INFADP(make_env(DI), "mlp", config=small_config(), seed=0).load_state_dict(state)
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("lr_schedule", "cosine"), ("lr_final_fraction", 1.5), ("lr_final_fraction", -0.1),
+    ("lr_final_fraction", float("nan")),
+])
+def test_bad_schedule_values_raise(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=field):
+        INFADPConfig(**{field: value})  # type: ignore[arg-type]
