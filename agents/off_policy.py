@@ -111,9 +111,10 @@ class OffPolicyAgent(DeterministicActing):
     """The interaction loop and episode bookkeeping of an off-policy agent (module doc).
 
     A subclass's ``__init__`` sets ``config`` (with ``random_steps``, ``exploration_noise``,
-    ``train_freq``, ``gradient_steps``, ``learning_starts``), ``env`` / ``_base_env``,
-    ``obs_dim`` / ``act_dim``, ``actor``, ``actor_opt`` / ``critic_opt``, ``buffer``, ``rng``
-    (numpy), ``gen`` (torch), ``seed`` and ``device``, then calls :meth:`_init_loop`.
+    ``train_freq``, ``gradient_steps``, ``learning_starts``, ``actor_lr``, ``k_lr``,
+    ``critic_lr``), ``env`` / ``_base_env``, ``obs_dim`` / ``act_dim``, ``device`` and
+    ``actor``, builds its critic and calls :meth:`_make_optimizers` with it, sets ``buffer``,
+    ``rng`` (numpy), ``gen`` (torch) and ``seed``, then calls :meth:`_init_loop`.
     """
 
     config: Any

@@ -244,3 +244,26 @@ def test_training_scalars_reach_progress_csv_and_tensorboard(tmp_path: Path) -> 
         assert {p.step for p in points} == {s for s, st in states.items() if st["n_updates"]}
         for p in points:
             assert p.value == pytest.approx(states[p.step][key], rel=1e-6, abs=1e-9)
+
+
+def test_training_scalars_survive_resume() -> None:
+    """What a resumed run logs after its first update is what the uninterrupted run logged."""
+    cfg = small_config(chance_threshold=0.3)
+    opts = {"hidden_sizes": [8]}
+    full = SPIL(make_env(SINE), "mlp", opts, cfg, seed=4)
+    before = SPIL(make_env(SINE), "mlp", opts, cfg, seed=4)
+    assert before.training_scalars() == {}  # nothing before the first update
+    logged: dict[int, dict[str, float]] = {}
+    full.learn(64, lambda a, _: logged.update({a.global_step: a.training_scalars()}))
+    before.learn(40)
+    buf = io.BytesIO()
+    torch.save(before.state_dict(), buf)
+    buf.seek(0)
+    resumed = SPIL(make_env(SINE), "mlp", opts, cfg, seed=4)
+    resumed.load_state_dict(torch.load(buf, weights_only=False))
+    assert resumed.training_scalars() == logged[40] != {}
+    resumed.learn(64)
+    assert resumed.training_scalars() == logged[64]
+    lam = logged[64]["multiplier"]
+    assert logged[64]["reward_weight"] == 1 / (1 + lam)
+    assert logged[64]["constraint_weight"] == lam / (1 + lam)
