@@ -22,8 +22,10 @@ iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-pol
   over the evaluation square and the action error it implies in the policy step,
   ``gamma * B' dV_err / (2 (R + gamma B'PB))``: what the learned value costs the policy.
 
-    python benchmarks/infadp_lqr.py --oracle value --updates 12000 --actor-lr 3e-4
-    python benchmarks/infadp_lqr.py --oracle policy --updates 15000 --batch-size 256
+    python benchmarks/infadp_lqr.py --oracle value --prediction-steps 1 --updates 8000 \
+        --actor-lr 3e-4
+    python benchmarks/infadp_lqr.py --oracle policy --prediction-steps 1 --updates 15000 \
+        --batch-size 256 --critic-lr 1e-3
 """
 
 from __future__ import annotations
@@ -138,6 +140,8 @@ def main() -> None:
     ap.add_argument("--tau", type=float, default=0.2)
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--gradient-steps", type=int, default=1)
+    ap.add_argument("--lr-schedule", choices=("constant", "linear"), default="constant",
+                    help="learning rates constant or decayed linearly over --steps")
     ap.add_argument("--exploration-noise", type=float, default=0.0,
                     help="Gaussian std in force units (table 9: 0)")
     ap.add_argument("--eval-every", type=int, default=5000)
@@ -167,7 +171,8 @@ def main() -> None:
     cfg = INFADPConfig(prediction_steps=args.prediction_steps, actor_lr=args.actor_lr,
                        critic_lr=args.critic_lr, tau=args.tau, batch_size=args.batch_size,
                        gradient_steps=args.gradient_steps,
-                       exploration_noise=args.exploration_noise)
+                       exploration_noise=args.exploration_noise,
+                       lr_schedule=args.lr_schedule)
     agent = INFADP(make_env(ENV), "mlp", config=cfg, seed=args.seed)
     print(f"LQR K = {gain.ravel().round(4).tolist()}; LQR return {lqr_res.return_mean:.4f} "
           f"(+- {lqr_res.return_std:.4f}) over {args.episodes} starts U[-{w}, {w}]^2")
