@@ -112,8 +112,11 @@ def report(sweep_dirs: list[Path], *, lqr: bool = True) -> str:
         for group in groups:
             refs = [lqr_reference(sweep, group.train_noise)] if lqr else []
             noise = group.train_noise
+            if noise == "paper":  # the env's paper level, U(-0.2, 0.2) on the double integrator
+                noise = 0.2
             title = f"with noise U(-{noise}, {noise})" if noise else "without noise"
-            lines += [f"### INFADP trained {title}", "", describe(sweep, group), "",
+            algo = " / ".join(sorted(a.upper() for a in group.algos))
+            lines += [f"### {algo} trained {title}", "", describe(sweep, group), "",
                       *table(sweep, group, actors=ACTORS, paper=paper, digits=DIGITS,
                              references=refs), ""]
     lines += [FOOTNOTE, "", "*Paper: tables 19 and 20 (INFADP, mean ± std); table 17 is the "

@@ -54,6 +54,7 @@ class Group:
     actors: dict[str, str] = field(default_factory=dict)  # actor -> the report row (label)
     steps: set[int] = field(default_factory=set)
     seeds: set[int] = field(default_factory=set)
+    algos: set[str] = field(default_factory=set)  # agents.train --algo of its points
 
 
 @dataclass
@@ -93,6 +94,7 @@ def load(sweep_dir: str | Path) -> Sweep:
                 f"obs_noise)")
         g.steps.add(int(opts.get("total_steps", 0)))
         g.seeds.add(int(p["seed"]))
+        g.algos.add(str(opts.get("algo", "td3")))
         protocol.setdefault(p["env"], p["eval"])
     return Sweep(sweep_dir, data, list(groups.values()), protocol)
 

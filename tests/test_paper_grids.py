@@ -202,7 +202,8 @@ def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
             points.append({"index": len(points), "name": name, "key": "0123456789",
                            "env": env, "label": actor, "seed": seed,
                            "axes": {"actor": actor, "seed": seed},
-                           "options": {"env": env, "algo": "spil", "actor": actor,
+                           "options": {"env": env, "algo": "spil" if "Vehicle" in env
+                                       else "infadp", "actor": actor,
                                        "seed": seed, "obs_noise": train_noise,
                                        "total_steps": 1000},
                            "eval": protocol})
@@ -245,6 +246,7 @@ def test_4_1_table_is_agents_stats_beside_the_paper(scripts: Any, tmp_path: Path
     got = rows(text)
     assert "1 of 20 runs have no result yet (1 running)" in text
     assert "trained with noise U(-0.2, 0.2)" in text
+    assert "### INFADP trained" in text  # the points' --algo names the table
     for actor in actors:
         for noise in ("0.01", "0.2"):
             cells = got[(noise, actor)]
