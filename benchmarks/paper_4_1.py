@@ -29,6 +29,7 @@ from paper_tables import (
     Reference,
     Sweep,
     describe,
+    emit,
     load,
     missing_lines,
     protocol_args,
@@ -137,10 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         text = report(args.sweep_dirs, lqr=args.lqr)
     except ValueError as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
-    if args.out:
-        args.out.write_text(text)
-    else:
-        sys.stdout.write(text)
+    emit(text, args.out)
     return 0
 
 

@@ -36,6 +36,7 @@ from paper_tables import (
     FOOTNOTE,
     Reference,
     describe,
+    emit,
     load,
     missing_lines,
     protocol_args,
@@ -277,10 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         text = report(args.sweep_dirs)
     except ValueError as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
-    if args.out:
-        args.out.write_text(text)
-    else:
-        sys.stdout.write(text)
+    emit(text, args.out)
     return 0
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -224,3 +225,11 @@ def missing_lines(sweep: Sweep) -> list[str]:
     shown = ", ".join(f"{n} {s}" for s, n in sorted(states.items()))
     return [f"{len(sweep.data.missing)} of {sum(len(v) for v in sweep.data.run_dirs.values())} "
             f"runs have no result yet ({shown}): left out.", ""]
+
+
+def emit(text: str, out: Path | None) -> None:
+    """Write the tables to ``out``, or to standard output without one."""
+    if out:
+        out.write_text(text)
+    else:
+        sys.stdout.write(text)
