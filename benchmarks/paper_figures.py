@@ -555,14 +555,18 @@ def draw_trajectory(env_id: str, trajs: dict[str, Trajectory], out: Path, *,
 # -- command line -------------------------------------------------------------------------------
 
 
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v) or v < 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
-    return v
+def _real(low: float | None = None) -> Callable[[str], float]:
+    """An argparse type: a finite number, ``>= low`` when ``low`` is given."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(v) or (low is not None and v < low):
+            bound = "" if low is None else f" >= {low:g}"
+            raise argparse.ArgumentTypeError(f"expected a finite number{bound}, got {text}")
+        return v
+    return parse
 
 
 def _positive_int(text: str) -> int:
@@ -572,16 +576,6 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
-    return v
-
-
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
     return v
 
 
@@ -599,17 +593,17 @@ def build_parser() -> argparse.ArgumentParser:
     f2.add_argument("--mlp", required=True, type=Path, help="run directory of the MLP policy")
     f2.add_argument("--lipsnet", required=True, type=Path,
                     help="run directory of the LipsNet-L policy (lipsnet-l or lipsnet-l-env)")
-    f2.add_argument("--start", type=_finite, nargs=2, default=[0.5, 0.5], metavar=("X1", "X2"),
+    f2.add_argument("--start", type=_real(), nargs=2, default=[0.5, 0.5], metavar=("X1", "X2"),
                     help="start state of every rollout (0.5 0.5: a corner of the evaluation "
                          "square U[-0.5, 0.5]^2)")
-    f2.add_argument("--noise", type=_nonneg, default=0.2,
+    f2.add_argument("--noise", type=_real(0.0), default=0.2,
                     help="observation noise U(-S, S) (0.2, section 4.1)")
     f2.add_argument("--rollouts", type=_positive_int, default=30, help="rollouts per policy")
     f2.add_argument("--steps", type=_positive_int, default=None,
                     help="steps per rollout (default: the episode, 200)")
     f2.add_argument("--seed", type=int, default=EVAL_SEED,
                     help=f"rollout i is reset(seed=SEED + i) ({EVAL_SEED})")
-    f2.add_argument("--half-width", type=_finite, default=1.0,
+    f2.add_argument("--half-width", type=_real(), default=1.0,
                     help="K map over [-H, H]^2 (1: the training square)")
     f2.add_argument("--grid", type=_positive_int, default=101, help="K map points per axis")
     common(f2)
@@ -623,7 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "paper_4_2.py mpc, or benchmarks/mpc_vehicle.py --json), one per task")
     f14.add_argument("--env", nargs="+", default=None,
                      help="envs to draw (default: every env of the sweep with a table-11 level)")
-    f14.add_argument("--levels", type=_nonneg, nargs="+", default=list(TABLE_11_LEVELS),
+    f14.add_argument("--levels", type=_real(0.0), nargs="+", default=list(TABLE_11_LEVELS),
                      help="noise levels on the x axis (tables 11/12's)")
     f14.add_argument("--confidence", type=float, default=0.95)
     f14.add_argument("--resamples", type=int, default=2000)
@@ -638,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="L-BFGS iterations per MPC step (default: agents.MPCConfig's, 30)")
     tr.add_argument("--env", choices=VEHICLE_IDS, default=None,
                     help="the vehicle task (default: the runs' env)")
-    tr.add_argument("--noise", type=_nonneg, default=FIG67_NOISE,
+    tr.add_argument("--noise", type=_real(0.0), default=FIG67_NOISE,
                     help=f"the policies' observation noise U(-S, S) ({FIG67_NOISE}, figures "
                          f"6/7)")
     tr.add_argument("--seed", type=int, default=EVAL_SEED,
