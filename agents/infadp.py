@@ -29,7 +29,7 @@ from typing import ClassVar
 
 import torch
 
-from agents.model_based import ModelBasedAgent, ModelBasedConfig
+from agents.model_based import ModelBasedAgent, ModelBasedConfig, Rollout
 
 
 @dataclass
@@ -61,10 +61,15 @@ class INFADP(ModelBasedAgent):
     algo: ClassVar[str] = "infadp"
     config: INFADPConfig
 
-    def policy_loss(self, obs: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """``-mean(sum_{k<n} gamma^k r_k + gamma^n V'(x_n))`` through the policy and the model."""
+    def policy_loss(self, obs: torch.Tensor, state: torch.Tensor,
+                    rollout: Rollout | None = None) -> torch.Tensor:
+        """``-mean(sum_{k<n} gamma^k r_k + gamma^n V'(x_n))`` through the policy and the model.
+
+        ``rollout``: a differentiable rollout of the policy from this batch, reused (V' is read
+        now, after the value step); by default the model is rolled here.
+        """
         n = self.config.prediction_steps
-        ro = self.rollout(obs, state, n)
+        ro = self.rollout(obs, state, n) if rollout is None else rollout
         return -(ro.returns + self.bootstrap(ro, n)).mean()
 
     def update(self, n_updates: int) -> None:
@@ -74,12 +79,15 @@ class INFADP(ModelBasedAgent):
             obs, state = self.buffer.sample(cfg.batch_size, self.gen)
             do_value = not cfg.alternate_updates or self.n_updates % 2 == 0
             do_policy = not cfg.alternate_updates or self.n_updates % 2 == 1
+            # One model rollout serves both steps: the value step reads its numbers (the policy
+            # is not changed by it), the policy step its graph.
+            ro = self.rollout(obs, state, cfg.prediction_steps) if do_policy else None
             if do_value:
-                loss_v, _ = self.value_loss(obs, state)
+                loss_v, _ = self.value_loss(obs, state, ro)
                 self.critic_step(loss_v)
                 self.last_losses["critic"] = loss_v.detach()
             if do_policy:
-                loss_pi = self.policy_loss(obs, state)
+                loss_pi = self.policy_loss(obs, state, ro)
                 self.actor_step(loss_pi)
                 self.last_losses["actor"] = loss_pi.detach()
                 self._last_obs_batch = obs

@@ -450,13 +450,18 @@ class ModelBasedAgent(OffPolicyAgent):
         v_next = self.value_target(self.model.observe(ro.final_state)).squeeze(-1)
         return (self.config.gamma**n) * ro.alive * v_next
 
-    def value_loss(self, obs: torch.Tensor, state: torch.Tensor
+    def value_loss(self, obs: torch.Tensor, state: torch.Tensor, rollout: Rollout | None = None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
         """``mean (V(o(x)) - target)^2`` and the target ``sum_k gamma^k r_k + gamma^n V'(x_n)``
-        from an n-step rollout under the policy, without gradient through the rollout."""
+        from an n-step rollout under the policy, without gradient through the rollout.
+
+        ``rollout``: a rollout of the current policy from this batch, reused (the updates pass
+        the one the policy step then differentiates, so the model is rolled once per update);
+        by default the model is rolled here without a graph.
+        """
         n = self.config.prediction_steps
         with torch.no_grad():
-            ro = self.rollout(obs, state, n)
+            ro = self.rollout(obs, state, n) if rollout is None else rollout
             target = ro.returns + self.bootstrap(ro, n)
         v = self.value(self.model.observe(state)).squeeze(-1)
         return (v - target).square().mean(), target

@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 
 import torch
 
-from agents.model_based import ModelBasedAgent, ModelBasedConfig
+from agents.model_based import ModelBasedAgent, ModelBasedConfig, Rollout
 
 
 @dataclass
@@ -152,23 +152,25 @@ class SPIL(ModelBasedAgent):
         self.multiplier = SeparatedPIMultiplier(self.config)
         self.p_hat = 1.0
 
-    def value_loss_and_safety(self, obs: torch.Tensor, state: torch.Tensor
+    def value_loss_and_safety(self, obs: torch.Tensor, state: torch.Tensor,
+                              rollout: Rollout | None = None
                               ) -> tuple[torch.Tensor, torch.Tensor, float]:
-        """The value loss and target (as INFADP's) and ``p_hat`` from the same rollout."""
+        """The value loss and target (as INFADP's) and ``p_hat`` from the same rollout
+        (``rollout`` as in :meth:`value_loss`)."""
         n = self.config.prediction_steps
         with torch.no_grad():
-            ro = self.rollout(obs, state, n)
-            target = ro.returns + self.bootstrap(ro, n)
+            ro = self.rollout(obs, state, n) if rollout is None else rollout
             p_hat = float((ro.constraints <= 0).all(dim=0).float().mean())
-        v = self.value(self.model.observe(state)).squeeze(-1)
-        return (v - target).square().mean(), target, p_hat
+        loss, target = self.value_loss(obs, state, ro)
+        return loss, target, p_hat
 
-    def policy_loss(self, obs: torch.Tensor, state: torch.Tensor, w_r: float, w_c: float
-                    ) -> torch.Tensor:
-        """``-mean(w_r sum_k gamma^k r_k + w_c prod_k Phi(g(x_k)))`` through pi and the model."""
+    def policy_loss(self, obs: torch.Tensor, state: torch.Tensor, w_r: float, w_c: float,
+                    rollout: Rollout | None = None) -> torch.Tensor:
+        """``-mean(w_r sum_k gamma^k r_k + w_c prod_k Phi(g(x_k)))`` through pi and the model
+        (``rollout``: a differentiable rollout from this batch, reused)."""
         cfg = self.config
         n = cfg.prediction_steps
-        ro = self.rollout(obs, state, n)
+        ro = self.rollout(obs, state, n) if rollout is None else rollout
         phi = smooth_indicator(ro.constraints, cfg.indicator_m1, cfg.indicator_m2_factor,
                                cfg.indicator_tau).prod(dim=0)
         objective = w_r * ro.returns + w_c * phi
@@ -180,10 +182,11 @@ class SPIL(ModelBasedAgent):
         cfg = self.config
         for _ in range(n_updates):
             obs, state = self.buffer.sample(cfg.batch_size, self.gen)
-            loss_v, _, self.p_hat = self.value_loss_and_safety(obs, state)
+            ro = self.rollout(obs, state, cfg.prediction_steps)  # serves both steps (INFADP's)
+            loss_v, _, self.p_hat = self.value_loss_and_safety(obs, state, ro)
             self.critic_step(loss_v)
             w_r, w_c = self.multiplier.update(self.p_hat)
-            loss_pi = self.policy_loss(obs, state, w_r, w_c)
+            loss_pi = self.policy_loss(obs, state, w_r, w_c, ro)
             self.actor_step(loss_pi)
             self.n_updates += 1
         self.last_losses["critic"] = loss_v.detach()

@@ -87,6 +87,16 @@ class LinearFeedback(torch.nn.Module):
         return torch.clamp(-(x @ self.k.T), -5.0, 5.0) / 5.0
 
 
+def policy_summary(agent: INFADP) -> str:
+    """The actor's force at the origin and its finite-difference gain ``-(pi(e_i) - pi(0))``:
+    an offset ``u(0)`` moves the closed loop's rest point off the origin, a gain error shapes
+    the transient."""
+    with torch.no_grad():
+        u0 = agent.actor(torch.zeros(1, 2)) * 5.0
+        k_fit = -(agent.actor(torch.eye(2)) * 5.0 - u0)[:, 0].numpy()
+    return f"u(0) {float(u0[0, 0]):+.4f}  finite-difference gain {k_fit.round(3).tolist()}"
+
+
 def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any) -> None:
     """Train one half of INFADP against the exact other half (module docstring)."""
     p, gain, gamma = lqr_value_matrix(), lqr_gain(), agent.config.gamma
@@ -112,13 +122,8 @@ def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any
         if i % args.report_every and i != args.updates:
             continue
         if mode == "value":
-            with torch.no_grad():
-                k_fit = -(agent.actor(torch.eye(2)) * 5.0 -
-                          agent.actor(torch.zeros(1, 2)) * 5.0)[:, 0].numpy()
-                u0 = float(agent.actor(torch.zeros(1, 2))[0, 0]) * 5.0
             print(f"update {i:6d}  {time.perf_counter() - t0:6.1f} s  ratio to LQR cost "
-                  f"{evaluate(agent.predict):.4f}  u(0) {u0:+.4f}  "
-                  f"finite-difference gain {k_fit.round(3).tolist()}", flush=True)
+                  f"{evaluate(agent.predict):.4f}  {policy_summary(agent)}", flush=True)
         else:
             g = grid.clone().requires_grad_(True)
             (grad,) = torch.autograd.grad(agent.value(g).sum(), g)
@@ -195,8 +200,8 @@ def main() -> None:
         ratio = res.return_mean / lqr_res.return_mean
         history.append({"step": agent.global_step, "return": res.return_mean, "ratio": ratio})
         print(f"step {agent.global_step:7d}  {time.perf_counter() - t0:7.1f} s  INFADP return "
-              f"{res.return_mean:.4f}  LQR {lqr_res.return_mean:.4f}  ratio {ratio:.4f}",
-              flush=True)
+              f"{res.return_mean:.4f}  LQR {lqr_res.return_mean:.4f}  ratio {ratio:.4f}  "
+              f"{policy_summary(agent)}", flush=True)
         best = res.return_mean
     ratio = best / lqr_res.return_mean
     verdict = "within" if ratio <= 1.05 else "NOT within"
