@@ -94,7 +94,8 @@ def policy_summary(agent: INFADP) -> str:
     with torch.no_grad():
         u0 = agent.actor(torch.zeros(1, 2)) * 5.0
         k_fit = -(agent.actor(torch.eye(2)) * 5.0 - u0)[:, 0].numpy()
-    return f"u(0) {float(u0[0, 0]):+.4f}  finite-difference gain {k_fit.round(3).tolist()}"
+    return (f"u(0) {float(u0[0, 0]):+.4f}  finite-difference gain "
+            f"[{k_fit[0]:.3f}, {k_fit[1]:.3f}]")
 
 
 def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any) -> None:
