@@ -6,10 +6,13 @@ Trains INFADP, then evaluates it and the LQR policy ``a = clip(-K x)`` from the 
 (seeds ``--eval-seed`` ..) and prints both mean returns and their ratio. One torch thread.
 
     python benchmarks/infadp_lqr.py --steps 40000 --prediction-steps 10 --actor-lr 3e-4
+    python benchmarks/infadp_lqr.py --steps 2800000 --prediction-steps 1 --actor-lr 3e-5 \
+        --critic-lr 8e-5 --eval-every 200000       # table 9 at the original's budget
 
 The defaults here are not table 9's learning rates (3e-5 / 8e-5 need hundreds of thousands of
-steps, the original example ran 350k iterations): this script checks correctness at a budget
-this machine affords; ``docs/model_based.md`` records the run.
+updates: the original example ran 350k iterations, 111 min here beside other jobs); every evaluation
+prints the actor's offset ``u(0)`` and finite-difference gain beside the ratio;
+``docs/model_based.md`` records the runs.
 
 Two oracle modes separate INFADP's two halves (``--updates`` network updates, one env
 iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-policy):
