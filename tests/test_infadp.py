@@ -261,10 +261,10 @@ def test_update_equals_the_two_steps_with_their_own_rollouts() -> None:
         obs, state = manual.buffer.sample(manual.config.batch_size, manual.gen)
         manual.critic_step(manual.value_loss(obs, state)[0])
         manual.actor_step(manual.policy_loss(obs, state))
+    flat = torch.nn.utils.parameters_to_vector
     for net in ("actor", "value", "value_target"):
-        for a, b in zip(getattr(fused, net).parameters(), getattr(manual, net).parameters(),
-                        strict=True):
-            assert torch.equal(a, b), net
+        assert torch.equal(flat(getattr(fused, net).parameters()),
+                           flat(getattr(manual, net).parameters())), net
 
 
 class QuadraticValue(nn.Module):

@@ -156,10 +156,10 @@ def test_update_equals_the_two_steps_with_their_own_rollouts() -> None:
         w_r, w_c = manual.multiplier.update(manual.p_hat)
         manual.actor_step(manual.policy_loss(obs, state, w_r, w_c))
     assert fused.multiplier.state_dict() == manual.multiplier.state_dict()
+    flat = torch.nn.utils.parameters_to_vector
     for net in ("actor", "value", "value_target"):
-        for a, b in zip(getattr(fused, net).parameters(), getattr(manual, net).parameters(),
-                        strict=True):
-            assert torch.equal(a, b), net
+        assert torch.equal(flat(getattr(fused, net).parameters()),
+                           flat(getattr(manual, net).parameters())), net
 
 
 def test_resume_equals_uninterrupted_run() -> None:
