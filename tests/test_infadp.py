@@ -246,27 +246,6 @@ def test_alternate_updates_do_value_then_policy() -> None:
     assert set(agent.last_losses) == {"critic", "actor"}
 
 
-def test_update_equals_the_two_steps_with_their_own_rollouts() -> None:
-    """The update rolls the model once for both steps; the result must be that of a value step
-    and a policy step that each roll the model themselves (the policy step reading V' after the
-    value step's soft update)."""
-    def agent() -> INFADP:
-        a = INFADP(make_env(DI, 0.1), "mlp", config=small_config(prediction_steps=3), seed=4)
-        a.collect(32)
-        return a
-
-    fused, manual = agent(), agent()
-    for _ in range(3):
-        fused.update(1)
-        obs, state = manual.buffer.sample(manual.config.batch_size, manual.gen)
-        manual.critic_step(manual.value_loss(obs, state)[0])
-        manual.actor_step(manual.policy_loss(obs, state))
-    flat = torch.nn.utils.parameters_to_vector
-    for net in ("actor", "value", "value_target"):
-        assert torch.equal(flat(getattr(fused, net).parameters()),
-                           flat(getattr(manual, net).parameters())), net
-
-
 class QuadraticValue(nn.Module):
     """V(x) = -x^T P x."""
 

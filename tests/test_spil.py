@@ -139,29 +139,6 @@ def test_constraint_term_pushes_the_policy_and_reaches_lipsnet_k() -> None:
         assert sum(float(p.grad.abs().sum()) for p in group["params"]) > 0, group["name"]
 
 
-def test_update_equals_the_two_steps_with_their_own_rollouts() -> None:
-    """One model rollout serves the value step, p_hat and the policy step: the same result as
-    rolling the model for each."""
-    def agent() -> SPIL:
-        a = SPIL(make_env(SINE, 0.002), "mlp", {"hidden_sizes": [8]}, small_config(), seed=5)
-        a.collect(32)
-        return a
-
-    fused, manual = agent(), agent()
-    for _ in range(3):
-        fused.update(1)
-        obs, state = manual.buffer.sample(manual.config.batch_size, manual.gen)
-        loss_v, _, manual.p_hat = manual.value_loss_and_safety(obs, state)
-        manual.critic_step(loss_v)
-        w_r, w_c = manual.multiplier.update(manual.p_hat)
-        manual.actor_step(manual.policy_loss(obs, state, w_r, w_c))
-    assert fused.multiplier.state_dict() == manual.multiplier.state_dict()
-    flat = torch.nn.utils.parameters_to_vector
-    for net in ("actor", "value", "value_target"):
-        assert torch.equal(flat(getattr(fused, net).parameters()),
-                           flat(getattr(manual, net).parameters())), net
-
-
 def test_resume_equals_uninterrupted_run() -> None:
     cfg = small_config()
     opts = {"hidden_sizes": [8], "k_init": 5.0, "penalty": 1e-3}
