@@ -28,6 +28,15 @@ first model step the observation stored in the buffer (the noisy one, under obse
 and every later step the model's own, noise-free, prediction. ``"stored"`` (default) does the
 same; ``"clean"`` feeds the clean observation of the stored state at the first step too.
 Rollouts always start from the clean state, and V is a function of the clean observation.
+
+Clipping inside a rollout (``rollout_clip``): by default the model clips the policy's action to
+the bounds, as the env does, so a rollout is what the env would do. Where an actor's output can
+leave the bounds (the ``-env`` LipsNets, whose output is clipped rather than squashed), a
+clipped action passes no gradient, and an actor that starts saturated never learns.
+``rollout_clip=False`` lets the actor's unclipped output drive the model and its reward (the
+steering or force penalty then pulls it back inside), as in the original's published vehicle
+model, which applies the steering unclipped; the env still clips what the actor does. For
+squashed actors (tanh) the two are the same.
 """
 
 from __future__ import annotations
@@ -73,6 +82,7 @@ class ModelBasedConfig(OffPolicyConfig):
     critic_lr: float = 8e-5
     critic_hidden_sizes: tuple[int, ...] = (64, 64)  # ReLU
     rollout_obs: str = "stored"  # what the policy sees at the first rollout step (module doc)
+    rollout_clip: bool = True  # clip the action inside model rollouts (module doc)
     lr_schedule: str = "constant"  # or "linear": every rate decays over the run (module doc)
     lr_final_fraction: float = 0.02  # "linear": the final rate as a fraction of the first
 
@@ -113,6 +123,8 @@ class ModelBasedConfig(OffPolicyConfig):
             if name in self._NON_NEGATIVE_FLOATS and value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
         self._validate_loop_fields()
+        if not isinstance(self.rollout_clip, (bool, np.bool_)):
+            raise ValueError(f"rollout_clip must be a bool, got {self.rollout_clip!r}")
         if self.rollout_obs not in ROLLOUT_OBS:
             raise ValueError(f"rollout_obs must be one of {ROLLOUT_OBS}, got "
                              f"{self.rollout_obs!r}")
@@ -228,13 +240,15 @@ class EnvUnitLipsNet(nn.Module):
         self.action_low.copy_(low_t)
         self.action_high.copy_(high_t)
 
-    def env_action(self, x: torch.Tensor) -> torch.Tensor:
-        """The clipped action in the env's units."""
-        return torch.clamp(self.net(x), self.action_low, self.action_high)
+    def env_action(self, x: torch.Tensor, clip: bool = True) -> torch.Tensor:
+        """The action in the env's units, clipped to the bounds unless ``clip=False``."""
+        out = self.net(x)
+        return torch.clamp(out, self.action_low, self.action_high) if clip else out
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, clip: bool = True) -> torch.Tensor:
+        """The action in normalised units (``[-1, 1]`` at the bounds; beyond if not clipped)."""
         half = (self.action_high - self.action_low) / 2
-        return (self.env_action(x) - (self.action_high + self.action_low) / 2) / half
+        return (self.env_action(x, clip) - (self.action_high + self.action_low) / 2) / half
 
     def lipschitz(self, x: torch.Tensor) -> torch.Tensor:
         """K(x), the bound in the env's action units."""
@@ -427,7 +441,8 @@ class ModelBasedAgent(OffPolicyAgent):
         Differentiable with respect to the actor's parameters when grad is enabled. The policy
         sees ``obs`` (the stored observation) at the first step when ``rollout_obs`` is
         ``"stored"``, the model's clean observation otherwise and at every later step. Rewards
-        after a terminating step are masked out (the original's done mask).
+        after a terminating step are masked out (the original's done mask). With
+        ``rollout_clip=False`` neither the actor nor the model clips the action.
         """
         gamma = self.config.gamma
         returns = torch.zeros(state.shape[0])
@@ -437,13 +452,20 @@ class ModelBasedAgent(OffPolicyAgent):
         for k in range(n):
             seen = obs if (k == 0 and self.config.rollout_obs == "stored") else \
                 self.model.observe(x)
-            out = self.model.step(x, self.to_env_units(self.actor(seen)))
+            out = self.model.step(x, self.to_env_units(self._rollout_action(seen)),
+                                  clip=self.config.rollout_clip)
             returns = returns + (gamma**k) * alive * out.reward
             if out.constraint is not None:
                 constraints.append(out.constraint)
             alive = alive * (1.0 - out.terminated)
             x = out.next_state
         return Rollout(returns, alive, x, torch.stack(constraints) if constraints else None)
+
+    def _rollout_action(self, seen: torch.Tensor) -> torch.Tensor:
+        """The policy's normalised action in a rollout (unclipped if ``rollout_clip`` is off)."""
+        if not self.config.rollout_clip and isinstance(self.actor, EnvUnitLipsNet):
+            return self.actor(seen, clip=False)
+        return self.actor(seen)
 
     def bootstrap(self, ro: Rollout, n: int) -> torch.Tensor:
         """``gamma^n * alive * V'(o(x_n))``, shape (B,) (V' frozen; gradient reaches x_n)."""

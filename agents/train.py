@@ -381,6 +381,8 @@ _MODEL_BASED_HELP = {
     "prediction_steps": "model rollout length n",
     "rollout_obs": "what the policy sees at the first model step: the stored (noisy) "
                    "observation or the clean one",
+    "rollout_clip": "clip the action inside model rollouts (--no-rollout-clip: the actor's "
+                    "unclipped output drives the model, as in the original's vehicle model)",
     "alternate_updates": "value and policy steps on alternate updates (the original code)",
     "chance_threshold": "required probability p* of a fully safe rollout",
     "kp": "PI multiplier: proportional gain", "ki": "PI multiplier: integral gain",

@@ -213,11 +213,41 @@ def test_env_unit_actor_clips_in_env_units_and_saves_bounds() -> None:
     assert torch.equal(rebuilt.action_low, torch.tensor([-5.0]))
 
 
+def test_unclipped_rollouts_pass_the_gradient_a_saturated_actor_loses() -> None:
+    """With K = 50 the clipped actor sits at the bound: its policy loss passes no gradient to
+    f. ``rollout_clip=False`` rolls the model on the raw output, whose reward and next state
+    are the double integrator's formulas at that force, and f gets a gradient."""
+    cfgs = {clip: small_config(rollout_clip=clip, rollout_obs="clean") for clip in (True, False)}
+    agents = {clip: INFADP(make_env(DI), "lipsnet-g-env", {"k_init": 50.0, "penalty": 0.0},
+                           cfgs[clip], seed=0) for clip in cfgs}
+    x = torch.rand(512, 2) * 2 - 1  # the training square: no state leaves it in one step
+    raw = agents[False].actor.env_action(x, clip=False).detach()[:, 0]
+    st = x[raw.abs() > 5.0][:16]
+    assert len(st) == 16  # saturated states
+    grads = {}
+    for clip, agent in agents.items():
+        agent.actor_opt.zero_grad()
+        agent.policy_loss(st, st).backward()
+        f_params = next(g["params"] for g in agent.actor_opt.param_groups if g["name"] == "f")
+        grads[clip] = sum(float(p.grad.abs().sum()) for p in f_params)
+    assert grads[True] == 0.0 and grads[False] > 0.0
+    a = agents[False].actor.env_action(st, clip=False).detach()[:, 0]
+    ro = agents[False].rollout(st, st, 1)
+    x1, x2, dt = st[:, 0], st[:, 1], 0.05  # dt of section 4.1
+    torch.testing.assert_close(ro.returns, -(2 * x1**2 + x2**2 + a**2))
+    torch.testing.assert_close(ro.final_state,
+                               torch.stack((x1 + dt * x2 + dt**2 * a, x2 + dt * a), 1))
+    # inside the bounds the two rollouts agree
+    inner = x[raw.abs() < 4.0][:16]
+    torch.testing.assert_close(agents[True].rollout(inner, inner, 1).returns,
+                               agents[False].rollout(inner, inner, 1).returns)
+
+
 @pytest.mark.parametrize(("field", "value", "match"), [
     ("batch_size", 0, "batch_size"), ("gamma", 1.5, "gamma"), ("actor_lr", 0.0, "actor_lr"),
     ("rollout_obs", "noisy", "rollout_obs"), ("prediction_steps", 1.5, "prediction_steps"),
     ("learning_starts", 10**6, "learning_starts"), ("alternate_updates", 1, "alternate"),
-    ("exploration_noise", -0.1, "exploration_noise"),
+    ("exploration_noise", -0.1, "exploration_noise"), ("rollout_clip", "no", "rollout_clip"),
 ])
 def test_bad_config_values_raise(field: str, value: object, match: str) -> None:
     with pytest.raises(ValueError, match=match):

@@ -69,11 +69,13 @@ class DoubleIntegratorModel:
         """The clean observation: the state itself."""
         return state
 
-    def step(self, state: Any, action: Any) -> ModelStep:
+    def step(self, state: Any, action: Any, clip: bool = True) -> ModelStep:
+        """One step from ``state`` (B, 2) under ``action`` (B, 1) in force units, clipped to
+        the bounds unless ``clip=False`` (the action then acts and is penalised as given)."""
         import torch
 
         x1, x2 = state[:, 0], state[:, 1]
-        a = di.clip_action(action[:, 0])
+        a = di.clip_action(action[:, 0]) if clip else action[:, 0]
         reward = di.reward(x1, x2, a)
         n1, n2 = di.step(x1, x2, a)
         terminated = di.terminated(n1, n2).to(state.dtype)
@@ -130,12 +132,15 @@ class VehicleTrackingModel:
         drho, _ = veh.tracking_errors(state[:, 0], state[:, 1], state[:, 4], self.reference)
         return veh.constraint(drho)
 
-    def step(self, state: Any, action: Any) -> ModelStep:
+    def step(self, state: Any, action: Any, clip: bool = True) -> ModelStep:
+        """One step from ``state`` (B, 5) under the steering ``action`` (B, 1) in radians,
+        clipped to the bounds unless ``clip=False`` (as the original's published model, which
+        applies and penalises the steering as given)."""
         import torch
 
         p = self.params
         y, phi, v, w, t = state.unbind(dim=1)
-        delta = veh.clip_steer(action[:, 0], p)
+        delta = veh.clip_steer(action[:, 0], p) if clip else action[:, 0]
         drho, dalpha = veh.tracking_errors(y, phi, t, self.reference)
         reward = veh.reward(drho, dalpha, v, w, delta)
         g = veh.constraint(drho)
