@@ -31,8 +31,9 @@ PAPER_NAMES = {"mlp": "MLP", "mlp-sn": "MLP-SN", "lipsnet-g": "LipsNet-G",
 
 
 def paper_actor(actor: str) -> str:
-    """The paper's key for one of our actors (``lipsnet-l-env`` -> ``lipsnet-l``)."""
-    return actor.removesuffix("-env")
+    """The paper's key for one of our actors or variants of it (``lipsnet-l-env`` and
+    ``lipsnet-l-env unclipped`` -> ``lipsnet-l``)."""
+    return actor.split(" ", 1)[0].removesuffix("-env")
 
 
 def noise_value(label: str) -> float | None:

@@ -302,7 +302,10 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     env = "SmoothGym/VehicleSine-v0"
     starts = {"init_errors": [0, 0, 0, 0], "max_episode_steps": 3}  # 3-step episodes
     protocol = {"episodes": 3, "obs_noise": [1e-4, 1e-2], "seed": 10000, "env_kwargs": starts}
-    actors = ["mlp", "lipsnet-l-env", "lipsnet-g-env"]
+    # a variant row ("... unclipped") is compared with its actor's paper numbers
+    paper_key = {"mlp": "mlp", "lipsnet-l-env": "lipsnet-l", "lipsnet-g-env": "lipsnet-g",
+                 "lipsnet-g-env unclipped": "lipsnet-g"}
+    actors = list(paper_key)
     scores = synthetic_sweep(tmp_path / "s42", env, actors, 3, protocol, 0.002,
                              np.random.default_rng(1))
     tiny = MPCConfig(horizon=2, iterations=2)
@@ -338,7 +341,7 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
             _, low, high = stats.iqm_ci(ret)
             assert cells[:3] == ["3", f"{np.mean(ret):.4f} [{low:.4f}, {high:.4f}]",
                                  f"{np.mean(ret):.4f} ± {np.std(ret):.4f}"]
-            paper = paper_4_2.PAPER["sine"][float(noise)][actor.removesuffix("-env")]
+            paper = paper_4_2.PAPER["sine"][float(noise)][paper_key[actor]]
             assert (cells[3], cells[6]) == paper
     mpc_row = got[("0", "MPC (H=2, noise-free)")]
     assert mpc_row[0] == "3 ep." and mpc_row[2] == \
