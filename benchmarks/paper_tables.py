@@ -53,7 +53,7 @@ class Group:
 
     env: str
     train_noise: Any
-    actors: dict[str, str] = field(default_factory=dict)  # actor -> the report row (label)
+    actors: dict[str, str] = field(default_factory=dict)  # actor or variant -> the row label
     steps: set[int] = field(default_factory=set)
     seeds: set[int] = field(default_factory=set)
     algos: set[str] = field(default_factory=set)  # agents.train --algo of its points
@@ -76,7 +76,7 @@ class Sweep:
 
 def load(sweep_dir: str | Path) -> Sweep:
     """Read a (finished or partial) sweep directory; ValueError if it holds no sweep or its
-    rows are not one per (env, training noise, actor)."""
+    rows are not one per (env, training noise, actor or variant)."""
     sweep_dir = Path(sweep_dir)
     data = load_sweep(sweep_dir)  # ValueError naming the directory if there is no sweep
     points = json.loads((sweep_dir / SWEEP_FILE).read_text())["points"]
@@ -87,7 +87,8 @@ def load(sweep_dir: str | Path) -> Sweep:
         train_noise = opts.get("obs_noise", 0)
         key = (p["env"], json.dumps(train_noise))
         g = groups.setdefault(key, Group(p["env"], train_noise))
-        actor = str(opts.get("actor", "mlp"))
+        # a row is named by its actor, or by its variant's label (several rows per actor)
+        actor = p["label"] if "variant" in p.get("axes", {}) else str(opts.get("actor", "mlp"))
         if g.actors.setdefault(actor, p["label"]) != p["label"]:
             raise ValueError(
                 f"{sweep_dir}: rows {g.actors[actor]!r} and {p['label']!r} are both actor "

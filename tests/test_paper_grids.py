@@ -197,13 +197,15 @@ def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
     points, scores = [], {}
     labels = [f"{x:g}" for x in protocol["obs_noise"]]
     for actor in actors:
+        # "ACTOR more words": a variant row of ACTOR, as a spec's [grid] variant gives it
+        axis = "variant" if " " in actor else "actor"
         for seed in range(seeds):
-            name = f"{env.split('/')[-1]}__{actor}__s{seed}__0123456789"
+            name = f"{env.split('/')[-1]}__{actor.replace(' ', '-')}__s{seed}__0123456789"
             points.append({"index": len(points), "name": name, "key": "0123456789",
                            "env": env, "label": actor, "seed": seed,
-                           "axes": {"actor": actor, "seed": seed},
+                           "axes": {axis: actor, "seed": seed},
                            "options": {"env": env, "algo": "spil" if "Vehicle" in env
-                                       else "infadp", "actor": actor,
+                                       else "infadp", "actor": actor.split(" ")[0],
                                        "seed": seed, "obs_noise": train_noise,
                                        "total_steps": 1000},
                            "eval": protocol})
