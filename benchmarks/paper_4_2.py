@@ -48,8 +48,9 @@ from paper_tables import (
 
 IDS = {"sine": "SmoothGym/VehicleSine-v0", "double_line": "SmoothGym/VehicleDoubleLine-v0"}
 TASKS = {v: k for k, v in IDS.items()}
-#: The paper's column order (and the pilot's LipsNet-G trained on its unclipped output).
-ACTORS = ("mlp", "lipsnet-l-env", "lipsnet-g-env", "lipsnet-g-env unclipped")
+#: The paper's column order (and the pilot's LipsNets trained on their unclipped output).
+ACTORS = ("mlp", "lipsnet-l-env", "lipsnet-l-env unclipped", "lipsnet-g-env",
+          "lipsnet-g-env unclipped")
 DIGITS = {"return": 4, "fluctuation": 4}
 #: Paper tables 11 / 12 (SPIL, mean +- std): task -> noise -> actor -> (return, fluctuation).
 PAPER = {

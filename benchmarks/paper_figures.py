@@ -18,7 +18,8 @@ Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) unde
   bounds); (d) the particle position x1, mean +- std, of both (the paper's panel (b)).
 * ``fig14`` (paper appendix F, figure 14; the vehicle tasks): per env of a sweep written by
   ``agents.sweep``, return and action
-  fluctuation against the evaluation noise level (log x), one line per actor: the
+  fluctuation against the evaluation noise level (log x), one line per row (``--rows``
+  picks them): the
   interquartile mean over seeds with its 95 % percentile bootstrap CI band (``agents.stats``,
   as ``agents.report``; the paper's shadow was the standard deviation), at the noise levels
   of tables 11/12; MPC (noise-free) as a dashed reference line.
@@ -619,6 +620,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="envs to draw (default: every env of the sweep with a table-11 level)")
     f14.add_argument("--levels", type=_real(0.0), nargs="+", default=list(TABLE_11_LEVELS),
                      help="noise levels on the x axis (tables 11/12's)")
+    f14.add_argument("--rows", nargs="+", default=None, metavar="ROW",
+                     help="the sweep's rows to draw, in this order (default: all)")
     f14.add_argument("--confidence", type=float, default=0.95)
     f14.add_argument("--resamples", type=int, default=2000)
     f14.add_argument("--bootstrap-seed", type=int, default=0)
@@ -682,11 +685,17 @@ def cmd_fig14(args: argparse.Namespace) -> list[Path]:
                              f"{args.levels} (evaluated: {data.noise[e]})")
     if not envs:
         raise ValueError(f"{args.sweep_dir}: no env evaluated at the levels {args.levels}")
+    unknown = [r for r in args.rows or () if r not in data.rows]
+    if unknown:
+        raise ValueError(f"--rows {unknown}: not rows of the sweep (rows: {data.rows})")
     paths = []
     for env in envs:
         lines = {m: trends(data, env, m, levels=args.levels, confidence=args.confidence,
                            n_resamples=args.resamples, seed=args.bootstrap_seed)
                  for m in METRICS}
+        if args.rows:
+            lines = {m: {r: by_row[r] for r in args.rows if r in by_row}
+                     for m, by_row in lines.items()}
         paths.append(draw_fig14(env, lines, args.out, mpc=mpc.get(env),
                                 confidence=args.confidence))
     return paths

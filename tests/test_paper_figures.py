@@ -249,6 +249,14 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     assert float(d["return__mpc"]) == -0.0595 and float(d["fluctuation__mpc"]) == 0.0027
     values = [SCORES[("lipsnet-l", s)]["0.01"][1] for s in range(6)]
     assert d["fluctuation__lipsnet-l__iqm"][-1] == pytest.approx(stats.iqm(values))
+    # --rows: only these rows, in this order
+    assert pf.main(["fig14", str(sweep), "--rows", "lipsnet-l", "--resamples", "200",
+                    "--out", str(tmp_path / "one")]) == 0
+    one = np.load(tmp_path / "one" / "fig14_VehicleSine-v0.npz")
+    assert {k.split("__")[1] for k in one.files} == {"lipsnet-l"}
+    with pytest.raises(SystemExit):
+        pf.main(["fig14", str(sweep), "--rows", "nope", "--out", str(out)])
+    assert "--rows ['nope']: not rows of the sweep" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         pf.main(["fig14", str(tmp_path / "no-sweep"), "--out", str(out)])
     assert exc.value.code == 2 and "holds no sweep" in capsys.readouterr().err
