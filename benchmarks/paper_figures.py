@@ -647,9 +647,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _labels(runs: Sequence[tuple[Path, dict]]) -> list[str]:
-    names = [run["actor"] for _, run in runs]
+    """Legend labels: a sweep point's row (its ``point.json``), else the run's actor; the run
+    directory's name is added where two would read the same."""
+    names = [_row_label(d) or run["actor"] for d, run in runs]
     return [f"{n} ({d.name})" if names.count(n) > 1 else n
             for n, (d, _) in zip(names, runs, strict=True)]
+
+
+def _row_label(run_dir: Path) -> str | None:
+    from agents.sweep import POINT_FILE
+
+    try:
+        return str(json.loads((Path(run_dir) / POINT_FILE).read_text())["label"])
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def cmd_fig2(args: argparse.Namespace) -> list[Path]:

@@ -332,3 +332,14 @@ def test_trajectory_cli_with_mpc_is_seeded(sine_run, tmp_path: Path,
         pf.main(["trajectory", "--run", str(sine_run), "--env",
                  "SmoothGym/VehicleDoubleLine-v0", "--out", str(tmp_path / "c")])
     assert "trained on" in capsys.readouterr().err
+
+
+def test_trajectory_labels_name_sweep_points_by_their_row(tmp_path: Path) -> None:
+    point, plain, twin = tmp_path / "p", tmp_path / "q", tmp_path / "r"
+    for d in (point, plain, twin):
+        d.mkdir()
+    (point / "point.json").write_text(json.dumps({"label": "lipsnet-g-env unclipped"}))
+    run = {"actor": "lipsnet-g-env"}
+    assert pf._labels([(point, run), (plain, run)]) == ["lipsnet-g-env unclipped",
+                                                        "lipsnet-g-env"]
+    assert pf._labels([(plain, run), (twin, run)]) == ["lipsnet-g-env (q)", "lipsnet-g-env (r)"]
