@@ -70,7 +70,9 @@ def test_paper_4_2_spec_is_table_10_with_the_presets() -> None:
                                                                 0.2)
     for p in s.points[:6]:
         run = resolved(p)
-        assert run.algo == "spil" and run.td3.to_dict() == table_10.to_dict()
+        # table 10, with the model applying the unclipped steering (the original's model)
+        assert run.algo == "spil" and run.td3.to_dict() == {**table_10.to_dict(),
+                                                             "rollout_clip": False}
         assert run.obs_noise == 0.002
         if p.axes["actor"].startswith("lipsnet"):
             assert (run.actor_options["k_init"], run.actor_options["penalty"]) == (5.0, 1e-3)
