@@ -38,10 +38,7 @@ class INFADPConfig(ModelBasedConfig):
 
     alternate_updates: bool = False  # the original: value and policy steps on alternate updates
 
-    def validate(self) -> None:
-        super().validate()
-        if not isinstance(self.alternate_updates, bool):
-            raise ValueError(f"alternate_updates must be a bool, got {self.alternate_updates!r}")
+    _BOOLS: ClassVar[tuple[str, ...]] = (*ModelBasedConfig._BOOLS, "alternate_updates")
 
 
 class INFADP(ModelBasedAgent):

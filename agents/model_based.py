@@ -93,6 +93,7 @@ class ModelBasedConfig(OffPolicyConfig):
     _UNIT_FLOATS: ClassVar[tuple[str, ...]] = ("gamma", "tau", "lr_final_fraction")
     _POSITIVE_FLOATS: ClassVar[tuple[str, ...]] = ("actor_lr", "k_lr", "critic_lr")
     _NON_NEGATIVE_FLOATS: ClassVar[tuple[str, ...]] = ("exploration_noise",)
+    _BOOLS: ClassVar[tuple[str, ...]] = ("rollout_clip",)  # subclasses add theirs
 
     def __post_init__(self) -> None:
         try:
@@ -122,9 +123,10 @@ class ModelBasedConfig(OffPolicyConfig):
                 raise ValueError(f"{name} must be > 0, got {value!r}")
             if name in self._NON_NEGATIVE_FLOATS and value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        for name in self._BOOLS:
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         self._validate_loop_fields()
-        if not isinstance(self.rollout_clip, (bool, np.bool_)):
-            raise ValueError(f"rollout_clip must be a bool, got {self.rollout_clip!r}")
         if self.rollout_obs not in ROLLOUT_OBS:
             raise ValueError(f"rollout_obs must be one of {ROLLOUT_OBS}, got "
                              f"{self.rollout_obs!r}")

@@ -63,6 +63,8 @@ class SPILConfig(ModelBasedConfig):
     indicator_tau: float = 0.07
     policy_bootstrap: bool = False  # add w_r gamma^n V'(x_n) to the policy objective
 
+    _BOOLS: ClassVar[tuple[str, ...]] = (*ModelBasedConfig._BOOLS, "policy_bootstrap")
+
     def validate(self) -> None:
         super().validate()
         for name in ("chance_threshold",):
@@ -80,8 +82,6 @@ class SPILConfig(ModelBasedConfig):
         if self.separation_low > self.separation_high:
             raise ValueError(f"separation_low ({self.separation_low}) must not exceed "
                              f"separation_high ({self.separation_high})")
-        if not isinstance(self.policy_bootstrap, bool):
-            raise ValueError(f"policy_bootstrap must be a bool, got {self.policy_bootstrap!r}")
 
 
 def smooth_indicator(g: torch.Tensor, m1: float = 1.0, m2_factor: float = 0.9,

@@ -31,9 +31,8 @@ PAPER_NAMES = {"mlp": "MLP", "mlp-sn": "MLP-SN", "lipsnet-g": "LipsNet-G",
 
 
 def paper_actor(actor: str) -> str:
-    """The paper's key for one of our actors or variants of it (``lipsnet-l-env`` and
-    ``lipsnet-l-env unclipped`` -> ``lipsnet-l``)."""
-    return actor.split(" ", 1)[0].removesuffix("-env")
+    """The paper's key for one of our actors (``lipsnet-l-env`` -> ``lipsnet-l``)."""
+    return actor.removesuffix("-env")
 
 
 def noise_value(label: str) -> float | None:
@@ -54,6 +53,7 @@ class Group:
     env: str
     train_noise: Any
     actors: dict[str, str] = field(default_factory=dict)  # actor or variant -> the row label
+    actor_of: dict[str, str] = field(default_factory=dict)  # actor or variant -> its actor
     steps: set[int] = field(default_factory=set)
     seeds: set[int] = field(default_factory=set)
     algos: set[str] = field(default_factory=set)  # agents.train --algo of its points
@@ -89,6 +89,7 @@ def load(sweep_dir: str | Path) -> Sweep:
         g = groups.setdefault(key, Group(p["env"], train_noise))
         # a row is named by its actor, or by its variant's label (several rows per actor)
         actor = p["label"] if "variant" in p.get("axes", {}) else str(opts.get("actor", "mlp"))
+        g.actor_of[actor] = str(opts.get("actor", "mlp"))
         if g.actors.setdefault(actor, p["label"]) != p["label"]:
             raise ValueError(
                 f"{sweep_dir}: rows {g.actors[actor]!r} and {p['label']!r} are both actor "
@@ -189,7 +190,7 @@ def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
             sums = {m: sweep.summary(group, actor, noise, m) for m, _ in METRICS}
             n = max((s.n for s in sums.values() if s is not None), default=0)
             cells = [f"| {noise} | {actor} | {n} |"]
-            theirs = paper(paper_actor(actor), noise_value(noise))
+            theirs = paper(paper_actor(group.actor_of[actor]), noise_value(noise))
             for i, (metric, _) in enumerate(METRICS):
                 s = sums[metric]
                 ours = fmt_mean(s.mean, s.std, digits[metric]) if s else "-"

@@ -1,10 +1,14 @@
 """INFADP and SPIL roll the model once per update for both steps: the result must equal a value
 step and a policy step that each roll the model themselves (the policy step reading V' after
-the value step's soft update)."""
+the value step's soft update). The reference is benchmarks/model_based_update.py's baseline,
+so the benchmark times the update this test checks against."""
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -28,29 +32,21 @@ def spil() -> SPIL:
                 SPILConfig(**SMALL), seed=5)  # type: ignore[arg-type]
 
 
-def infadp_steps(agent: INFADP, obs: torch.Tensor, state: torch.Tensor) -> None:
-    agent.critic_step(agent.value_loss(obs, state)[0])
-    agent.actor_step(agent.policy_loss(obs, state))
+@pytest.fixture
+def two_rollout_update(monkeypatch: pytest.MonkeyPatch) -> Any:
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    return importlib.import_module("model_based_update").two_rollout_update
 
 
-def spil_steps(agent: SPIL, obs: torch.Tensor, state: torch.Tensor) -> None:
-    loss_v, _, agent.p_hat = agent.value_loss_and_safety(obs, state)
-    agent.critic_step(loss_v)
-    w_r, w_c = agent.multiplier.update(agent.p_hat)
-    agent.actor_step(agent.policy_loss(obs, state, w_r, w_c))
-
-
-@pytest.mark.parametrize(("make", "steps"), [(infadp, infadp_steps), (spil, spil_steps)],
-                         ids=["infadp", "spil"])
+@pytest.mark.parametrize("make", [infadp, spil], ids=["infadp", "spil"])
 def test_update_equals_the_two_steps_with_their_own_rollouts(
-        make: Callable[[], ModelBasedAgent], steps: Callable[..., None]) -> None:
+        make: Callable[[], ModelBasedAgent], two_rollout_update: Any) -> None:
     fused, manual = make(), make()
     fused.collect(32)
     manual.collect(32)
     for _ in range(3):
         fused.update(1)
-        obs, state = manual.buffer.sample(manual.config.batch_size, manual.gen)
-        steps(manual, obs, state)
+        two_rollout_update(manual, 1)
     if isinstance(fused, SPIL):
         assert fused.multiplier.state_dict() == manual.multiplier.state_dict()
     flat = torch.nn.utils.parameters_to_vector

@@ -193,21 +193,23 @@ def scripts(monkeypatch: pytest.MonkeyPatch) -> Any:
 
 def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
                     protocol: dict[str, Any], train_noise: float, rng: np.random.Generator,
-                    skip: tuple[str, int] | None = None) -> dict[tuple[str, str, str], list]:
+                    skip: tuple[str, int] | None = None,
+                    variants: dict[str, str] | None = None) -> dict[tuple[str, str, str], list]:
     """A sweep directory as agents.sweep writes it, with random scores; returns them as
-    ``{(actor, noise label, metric): [score per seed]}``."""
+    ``{(actor, noise label, metric): [score per seed]}``. ``variants``: row labels among
+    ``actors`` that are a spec's [grid] variant rows, with the actor each one runs."""
+    variants = variants or {}
     points, scores = [], {}
     labels = [f"{x:g}" for x in protocol["obs_noise"]]
     for actor in actors:
-        # "ACTOR more words": a variant row of ACTOR, as a spec's [grid] variant gives it
-        axis = "variant" if " " in actor else "actor"
+        axis = "variant" if actor in variants else "actor"
         for seed in range(seeds):
             name = f"{env.split('/')[-1]}__{actor.replace(' ', '-')}__s{seed}__0123456789"
             points.append({"index": len(points), "name": name, "key": "0123456789",
                            "env": env, "label": actor, "seed": seed,
                            "axes": {axis: actor, "seed": seed},
                            "options": {"env": env, "algo": "spil" if "Vehicle" in env
-                                       else "infadp", "actor": actor.split(" ")[0],
+                                       else "infadp", "actor": variants.get(actor, actor),
                                        "seed": seed, "obs_noise": train_noise,
                                        "total_steps": 1000},
                            "eval": protocol})
@@ -306,12 +308,13 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     env = "SmoothGym/VehicleSine-v0"
     starts = {"init_errors": [0, 0, 0, 0], "max_episode_steps": 3}  # 3-step episodes
     protocol = {"episodes": 3, "obs_noise": [1e-4, 1e-2], "seed": 10000, "env_kwargs": starts}
-    # a variant row ("... unclipped") is compared with its actor's paper numbers
+    # a variant row is compared with the paper's numbers of the actor it runs, whatever its label
     paper_key = {"mlp": "mlp", "lipsnet-l-env": "lipsnet-l", "lipsnet-g-env": "lipsnet-g",
-                 "lipsnet-g-env unclipped": "lipsnet-g"}
+                 "G without the clip": "lipsnet-g"}
     actors = list(paper_key)
     scores = synthetic_sweep(tmp_path / "s42", env, actors, 3, protocol, 0.002,
-                             np.random.default_rng(1))
+                             np.random.default_rng(1),
+                             variants={"G without the clip": "lipsnet-g-env"})
     tiny = MPCConfig(horizon=2, iterations=2)
     said: list[str] = []
     # two episodes first, then the third only
