@@ -8,6 +8,10 @@ Trains INFADP, then evaluates it and the LQR policy ``a = clip(-K x)`` from the 
     python benchmarks/infadp_lqr.py --steps 40000 --prediction-steps 10 --actor-lr 3e-4
     python benchmarks/infadp_lqr.py --steps 2800000 --prediction-steps 1 --actor-lr 3e-5 \
         --critic-lr 8e-5 --eval-every 200000       # table 9 at the original's budget
+    python benchmarks/infadp_lqr.py --steps 60000 --prediction-steps 10 --actor-lr 1e-4 \
+        --critic-lr 3e-4 --batch-size 256 --gradient-steps 4 --lr-schedule linear \
+        --critic-hidden-sizes 256 256 --train-episode-steps 50 --eval-every 10000
+                                                   # within 5 % of LQR (docs/model_based.md)
 
 The defaults here are not table 9's learning rates (3e-5 / 8e-5 need hundreds of thousands of
 updates: the original example ran 350k iterations, 111 min here beside other jobs); every evaluation
@@ -24,16 +28,25 @@ iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-pol
   LQR trajectories. Prints the error of the learned ``dV/dx2`` against ``-2 (P x)_2`` on a grid
   over the evaluation square and the action error it implies in the policy step,
   ``gamma * B' dV_err / (2 (R + gamma B'PB))``: what the learned value costs the policy.
+* ``--oracle fit``: as ``policy``, but V is regressed on the exact value ``V*(x)`` of the
+  stored states instead of INFADP's TD target: the accuracy the [64, 64] ReLU network reaches
+  on these data at all, the floor the value step's error is to be read against.
+* ``--oracle fitted``: ``fit``, then ``value`` against that fitted V (frozen) instead of the
+  exact one: how close to the LQR cost the policy step gets with a value as accurate as this
+  network can be.
 
     python benchmarks/infadp_lqr.py --oracle value --prediction-steps 1 --updates 8000 \
         --actor-lr 3e-4
     python benchmarks/infadp_lqr.py --oracle policy --prediction-steps 1 --updates 15000 \
         --batch-size 256 --critic-lr 1e-3
+    python benchmarks/infadp_lqr.py --oracle fit --updates 15000 --batch-size 256 \
+        --critic-lr 1e-3
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import time
 from typing import Any
@@ -101,11 +114,22 @@ def policy_summary(agent: INFADP) -> str:
             f"[{k_fit[0]:.3f}, {k_fit[1]:.3f}]")
 
 
-def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any) -> None:
-    """Train one half of INFADP against the exact other half (module docstring)."""
+def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any,
+               value: torch.nn.Module | None = None) -> None:
+    """Train one half of INFADP against the exact other half (module docstring); ``value``
+    replaces the exact value in ``value`` mode."""
     p, gain, gamma = lqr_value_matrix(), lqr_gain(), agent.config.gamma
+    exact = QuadraticValue(p)
+    if mode == "fitted":
+        actor = agent.actor
+        run_oracle("fit", agent, args, evaluate)
+        agent.actor = actor
+        print("policy steps against the fitted V, frozen:", flush=True)
+        run_oracle("value", agent, args, evaluate,
+                   value=copy.deepcopy(agent.value).requires_grad_(False))
+        return
     if mode == "value":
-        agent.value_target = QuadraticValue(p)
+        agent.value_target = exact if value is None else value
     else:
         agent.actor = LinearFeedback(gain)
     agent.collect(agent.config.learning_starts)
@@ -119,6 +143,8 @@ def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any
         obs, state = agent.buffer.sample(agent.config.batch_size, agent.gen)
         if mode == "value":
             agent.actor_step(agent.policy_loss(obs, state))
+        elif mode == "fit":
+            agent.critic_step(((agent.value(obs) - exact(state)) ** 2).mean())
         else:
             agent.critic_step(agent.value_loss(obs, state)[0])
         if i % args.collect_every == 0:
@@ -148,18 +174,23 @@ def main() -> None:
     ap.add_argument("--critic-lr", type=float, default=1e-3)
     ap.add_argument("--tau", type=float, default=0.2)
     ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--critic-hidden-sizes", type=int, nargs="+", default=[64, 64],
+                    help="V's ReLU hidden layers (table 9: 64 64)")
     ap.add_argument("--gradient-steps", type=int, default=1)
     ap.add_argument("--lr-schedule", choices=("constant", "linear"), default="constant",
                     help="learning rates constant or decayed linearly over --steps")
     ap.add_argument("--exploration-noise", type=float, default=0.0,
                     help="Gaussian std in force units (table 9: 0)")
+    ap.add_argument("--train-episode-steps", type=int, default=None,
+                    help="truncate training episodes here (default: the env's 200): more "
+                         "starts, fewer steps at the rest point")
     ap.add_argument("--eval-every", type=int, default=5000)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--eval-seed", type=int, default=10_000)
     ap.add_argument("--eval-half-width", type=float, default=0.5,
                     help="evaluation starts U[-w, w]^2 (0.5: the paper's work space)")
     ap.add_argument("--json", help="write the numbers here")
-    ap.add_argument("--oracle", choices=("value", "policy"),
+    ap.add_argument("--oracle", choices=("value", "policy", "fit", "fitted"),
                     help="train one half against the exact other half (module docstring)")
     ap.add_argument("--updates", type=int, default=12_000, help="updates in --oracle mode")
     ap.add_argument("--collect-every", type=int, default=8,
@@ -180,9 +211,12 @@ def main() -> None:
     cfg = INFADPConfig(prediction_steps=args.prediction_steps, actor_lr=args.actor_lr,
                        critic_lr=args.critic_lr, tau=args.tau, batch_size=args.batch_size,
                        gradient_steps=args.gradient_steps,
+                       critic_hidden_sizes=tuple(args.critic_hidden_sizes),
                        exploration_noise=args.exploration_noise,
                        lr_schedule=args.lr_schedule)
-    agent = INFADP(make_env(ENV), "mlp", config=cfg, seed=args.seed)
+    train_kwargs = ({} if args.train_episode_steps is None
+                    else {"max_episode_steps": args.train_episode_steps})
+    agent = INFADP(make_env(ENV, make_kwargs=train_kwargs), "mlp", config=cfg, seed=args.seed)
     print(f"LQR K = {gain.ravel().round(4).tolist()}; LQR return {lqr_res.return_mean:.4f} "
           f"(+- {lqr_res.return_std:.4f}) over {args.episodes} starts U[-{w}, {w}]^2")
     print(f"INFADP config: {json.dumps(cfg.to_dict())}")
@@ -215,7 +249,8 @@ def main() -> None:
         with open(args.json, "w") as f:
             json.dump({"lqr_return": lqr_res.return_mean, "infadp_return": best,
                        "ratio": ratio, "history": history, "config": cfg.to_dict(),
-                       "seed": args.seed, "steps": args.steps}, f, indent=1)
+                       "seed": args.seed, "steps": args.steps,
+                       "train_episode_steps": args.train_episode_steps}, f, indent=1)
 
 
 if __name__ == "__main__":
