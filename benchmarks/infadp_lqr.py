@@ -10,7 +10,7 @@ Trains INFADP, then evaluates it and the LQR policy ``a = clip(-K x)`` from the 
         --critic-lr 8e-5 --eval-every 200000       # table 9 at the original's budget
     python benchmarks/infadp_lqr.py --steps 60000 --prediction-steps 10 --actor-lr 1e-4 \
         --critic-lr 3e-4 --batch-size 256 --gradient-steps 4 --lr-schedule linear \
-        --critic-hidden-sizes 256 256 --train-episode-steps 50 --eval-every 10000
+        --critic-hidden 256 256 --train-episode-steps 50 --eval-every 10000
                                                    # within 5 % of LQR (docs/model_based.md)
 
 The defaults here are not table 9's learning rates (3e-5 / 8e-5 need hundreds of thousands of
@@ -174,8 +174,8 @@ def main() -> None:
     ap.add_argument("--critic-lr", type=float, default=1e-3)
     ap.add_argument("--tau", type=float, default=0.2)
     ap.add_argument("--batch-size", type=int, default=64)
-    ap.add_argument("--critic-hidden-sizes", type=int, nargs="+", default=[64, 64],
-                    help="V's ReLU hidden layers (table 9: 64 64)")
+    ap.add_argument("--critic-hidden", type=int, nargs="+", default=[64, 64], metavar="N",
+                    help="V's ReLU hidden layers, as agents.train's flag (table 9: 64 64)")
     ap.add_argument("--gradient-steps", type=int, default=1)
     ap.add_argument("--lr-schedule", choices=("constant", "linear"), default="constant",
                     help="learning rates constant or decayed linearly over --steps")
@@ -211,7 +211,7 @@ def main() -> None:
     cfg = INFADPConfig(prediction_steps=args.prediction_steps, actor_lr=args.actor_lr,
                        critic_lr=args.critic_lr, tau=args.tau, batch_size=args.batch_size,
                        gradient_steps=args.gradient_steps,
-                       critic_hidden_sizes=tuple(args.critic_hidden_sizes),
+                       critic_hidden_sizes=tuple(args.critic_hidden),
                        exploration_noise=args.exploration_noise,
                        lr_schedule=args.lr_schedule)
     train_kwargs = ({} if args.train_episode_steps is None
