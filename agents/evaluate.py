@@ -29,7 +29,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -261,6 +261,17 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
     return value
 
 
+def run_env_kwargs(run: Mapping[str, Any]) -> dict[str, Any]:
+    """The gym.make keyword arguments a run's evaluations use by default.
+
+    Its ``eval_env_kwargs`` when set, else its training ``env_kwargs`` (so a run trained on a
+    changed env is scored on that env unless it says otherwise); ``{}`` for a run recorded
+    before either existed.
+    """
+    chosen = run.get("eval_env_kwargs")
+    return dict((run.get("env_kwargs") or {}) if chosen is None else chosen)
+
+
 def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None,
                      flag: str = "--env-kwargs") -> None:
     """ValueError naming ``flag`` unless ``gym.make(env_id, **env_kwargs)`` builds and resets.
@@ -355,10 +366,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"episode i starts from reset(seed=SEED + i), SEED >= 0 "
                         f"({DEFAULT_EVAL_SEED})")
     p.add_argument("--env-kwargs", type=parse_env_kwargs, default=None, metavar="JSON",
-                   help="keyword arguments of the evaluation env's gym.make, a JSON object, "
-                        "e.g. '{\"init_low\": -0.5, \"init_high\": 0.5}' (the double "
-                        "integrator's starts U[-0.5, 0.5]^2) or '{\"init_errors\": [0, 0, 0, "
-                        "0]}' (the vehicles start on the reference)")
+                   help="keyword arguments of the evaluation env's gym.make, a JSON object "
+                        "(default: the run's --eval-env-kwargs, else its --env-kwargs; '{}' = "
+                        "the env's own), e.g. '{\"init_low\": -0.5, \"init_high\": 0.5}' "
+                        "(the double integrator's starts U[-0.5, 0.5]^2) or "
+                        "'{\"init_errors\": [0, 0, 0, 0]}' (the vehicles start on the reference)")
     p.add_argument("--score-all-steps", action="store_true",
                    help="score the fluctuation over every step, not the setup's window (the "
                         "paper scored the first 500 steps of cartpole and reacher)")
@@ -383,6 +395,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         policy, run = load_policy(args.run_dir, args.imports)
         levels = [resolve_eval_noise(level, run)
                   for level in (args.obs_noise or [TRAIN_NOISE])]
+        if args.env_kwargs is None:
+            args.env_kwargs = run_env_kwargs(run)
         check_env_kwargs(run["env"], args.env_kwargs)
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")

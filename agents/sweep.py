@@ -382,8 +382,11 @@ class TrainFlags(_Flags):
         return argv
 
     def check_point(self, options: Mapping[str, Any]) -> None:
-        self.parse(self.point_argv(options))
+        parsed = self.parse(self.point_argv(options))
         check_env(str(options["env"]))
+        for key in ("env_kwargs", "eval_env_kwargs"):
+            if key in parsed:
+                _check_make_kwargs(str(options["env"]), parsed[key], key)
         if "actor" in options:
             from agents.actors import actor_names
 
@@ -434,14 +437,20 @@ def _check_env_kwargs(evaluation: Mapping[str, Any], flags: EvalFlags,
     """SpecError unless every env of the grid takes the [eval] env_kwargs (built and reset)."""
     if "env_kwargs" not in evaluation:
         return
-    from agents.evaluate import check_env_kwargs
-
     env_kwargs = flags.parse(["RUN_DIR", *flags.protocol_argv(evaluation)])["env_kwargs"]
     for env in dict.fromkeys(envs):
-        try:
-            check_env_kwargs(env, env_kwargs, "[eval] env_kwargs")
-        except ValueError as exc:
-            raise SpecError(str(exc)) from None
+        _check_make_kwargs(env, env_kwargs, "env_kwargs", "[eval]")
+
+
+def _check_make_kwargs(env: str, env_kwargs: dict[str, Any], key: str,
+                            section: str = "[train]/[grid]") -> None:
+    """SpecError unless ``gym.make(env, **env_kwargs)`` builds and resets."""
+    from agents.evaluate import check_env_kwargs
+
+    try:
+        check_env_kwargs(env, env_kwargs, f"{section} {key}")
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
 
 
 def _check_noise(value: Any, what: str) -> None:

@@ -65,11 +65,14 @@ from agents.envs import check_noise, describe_scoring, make_env
 from agents.evaluate import (
     DEFAULT_EVAL_SEED,
     EvalResult,
+    check_env_kwargs,
     check_output_dir,
     evaluate_policy,
     format_table,
     noise_label,
+    parse_env_kwargs,
     parse_noise,
+    run_env_kwargs,
     write_json_safely,
 )
 from agents.logger import CSV_COLUMNS, EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger
@@ -159,6 +162,15 @@ class RunConfig:
     env: str = field(default="", metadata=_cli(
         "Gymnasium env id with a Box action space (required for a new run), e.g. "
         "SmoothGym/DoubleIntegrator-v0"))
+    env_kwargs: dict[str, Any] = field(default_factory=dict, metadata=_cli(
+        "keyword arguments of the training env's gym.make, a JSON object, e.g. "
+        "'{\"max_episode_steps\": 50}' (shorter training episodes: more starts) or "
+        "'{\"init_low\": -0.5, \"init_high\": 0.5}'", type=parse_env_kwargs,
+        metavar="JSON"))
+    eval_env_kwargs: dict[str, Any] | None = field(default=None, metadata=_cli(
+        "gym.make keyword arguments of the evaluation envs (periodic, final, and "
+        "agents.evaluate's default for this run), a JSON object; '{}' = the env's own "
+        "(default: those of --env-kwargs)", type=parse_env_kwargs, metavar="JSON"))
     algo: str = field(default="td3", metadata=_cli(
         "training algorithm", choices=tuple(ALGORITHMS)))
     actor: str = field(default="mlp", metadata=_cli(
@@ -223,9 +235,20 @@ class RunConfig:
             raise ValueError(f"--eval-every must be >= 0, got {self.eval_every!r}")
         if self.eval_every > 0 and self.eval_episodes < 1:
             raise ValueError("--eval-every needs --eval-episodes >= 1")
+        for key in ("env_kwargs", "eval_env_kwargs"):
+            value = getattr(self, key)
+            if not (isinstance(value, dict) and all(isinstance(k, str) for k in value)) \
+                    and not (value is None and key == "eval_env_kwargs"):
+                raise ValueError(f"--{key.replace('_', '-')} must be a JSON object of gym.make "
+                                 f"keyword arguments, got {value!r}")
         if self.best_criterion not in BEST_CRITERIA:
             raise ValueError(f"--best-criterion must be one of {', '.join(BEST_CRITERIA)}, "
                              f"got {self.best_criterion!r}")
+
+    @property
+    def evaluation_env_kwargs(self) -> dict[str, Any]:
+        """The gym.make keyword arguments the run is evaluated with (see :func:`run_env_kwargs`)."""
+        return run_env_kwargs(vars(self))
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in fields(self)}
@@ -251,7 +274,8 @@ class RunConfig:
 
 #: Flags that may differ on --resume (they do not change what is computed).
 RESUME_MUTABLE = {"total_steps", "checkpoint_every", "eval_episodes", "eval_seed", "log_every",
-                  "score_all_steps", "eval_every", "eval_obs_noise", "best_criterion"}
+                  "score_all_steps", "eval_every", "eval_obs_noise", "eval_env_kwargs",
+                  "best_criterion"}
 #: Fields that are not the run's identity (recorded for information).
 _INFORMATIONAL = {"versions", "training_path"}
 
@@ -298,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
         kwargs = dict(f.metadata["cli"])
         if kwargs.get("action") != "store_true":
             kwargs.setdefault("type", type(f.default))
-        if defaults[f.name] not in ("", None):
+        if defaults[f.name] not in ("", None, dataclasses.MISSING):
             kwargs["help"] += f" (default: {defaults[f.name]})"
         run.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **kwargs)
     run.add_argument("--method", nargs="+", action="extend", dest="method", metavar="SPEC",
@@ -683,6 +707,7 @@ class Run:
             raise ValueError(f"{run_dir} already holds a run ({', '.join(existing)}); "
                              f"--resume {run_dir} ({hint}), --overwrite replaces it, or choose "
                              f"another --out")
+        check_run_env_kwargs(run)
         agent = make_agent(run)  # validates env and actor before anything is written
         run.training_path = training_path(agent.actor)
         if existing:  # --overwrite: only this package's run files, nothing else in the dir
@@ -706,6 +731,7 @@ class Run:
             setattr(run, key, _noise_arg(value) if key == "eval_obs_noise" else value)
         run.validate()
         check_output_dir(run_dir, "--resume")
+        check_run_env_kwargs(run)
         agent = make_agent(run)
         if not _has_checkpoint(run_dir):
             # Stopped before its first checkpoint: nothing to continue, so start it again
@@ -766,7 +792,8 @@ class Run:
         noise = run.obs_noise if run.eval_obs_noise is None else run.eval_obs_noise
         result = evaluate_policy(a.predict, run.env, episodes=int(run.eval_episodes),
                                  obs_noise=noise, seed=int(run.eval_seed), methods=a.methods,
-                                 score_all_steps=run.score_all_steps)
+                                 score_all_steps=run.score_all_steps,
+                                 make_kwargs=run.evaluation_env_kwargs)
         scores = {"return_mean": result.return_mean, "return_std": result.return_std,
                   "fluctuation_mean": result.fluctuation_mean,
                   "fluctuation_std": result.fluctuation_std, "episodes": len(result.returns)}
@@ -845,12 +872,20 @@ def _create_run_dir(run_dir: Path, run: RunConfig) -> None:
         raise ValueError(f"--out {run_dir}: cannot write the run directory ({exc})") from None
 
 
+def check_run_env_kwargs(run: RunConfig) -> None:
+    """ValueError naming the flag unless the run's env takes its training and evaluation kwargs."""
+    check_env_kwargs(run.env, run.env_kwargs, "--env-kwargs")
+    if run.eval_env_kwargs is not None:
+        check_env_kwargs(run.env, run.eval_env_kwargs, "--eval-env-kwargs")
+
+
 def make_agent(run: RunConfig) -> Any:
     """The run's agent on a fresh training env (its methods rebuilt from their records)."""
     from agents.td3 import methods_from_records
 
     agent_cls, _ = ALGORITHMS[run.algo].classes()
-    env = make_env(run.env, run.obs_noise, score_all_steps=run.score_all_steps)
+    env = make_env(run.env, run.obs_noise, score_all_steps=run.score_all_steps,
+                   make_kwargs=run.env_kwargs)
     return agent_cls(env, run.actor, run.actor_options, run.td3, seed=int(run.seed),
                      methods=methods_from_records(run.methods), device=run.device)
 
@@ -869,8 +904,10 @@ def final_evaluation(run_obj: Run) -> tuple[EvalResult, str | None] | None:
     policy, _ = load_policy(run_obj.dir)
     result = evaluate_policy(policy, run.env, episodes=int(run.eval_episodes),
                              obs_noise=run.obs_noise, seed=int(run.eval_seed),
-                             methods=policy.methods, score_all_steps=run.score_all_steps)
+                             methods=policy.methods, score_all_steps=run.score_all_steps,
+                             make_kwargs=run.evaluation_env_kwargs)
     payload = {"env": run.env, "actor": run.actor, "methods": run.methods,
+               "env_kwargs": run.evaluation_env_kwargs,
                "step": run_obj.agent.global_step, "episodes": run.eval_episodes,
                "seed": run.eval_seed, "scoring": describe_scoring(run.env, run.score_all_steps),
                "results": {noise_label(run.obs_noise): result.to_dict()}}
@@ -919,7 +956,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         result, _ = evaluated
         print(format_table([(noise_label(run.obs_noise), result)],
                            f"deterministic evaluation, {len(result.returns)} episodes, "
-                           f"{describe_scoring(run.env, run.score_all_steps)}:"))
+                           f"{describe_scoring(run.env, run.score_all_steps)}"
+                           + (f", env kwargs {json.dumps(run.evaluation_env_kwargs)}"
+                              if run.evaluation_env_kwargs else "") + ":"))
         if not math.isfinite(result.return_mean):
             return 1
     return 0
