@@ -41,6 +41,10 @@ iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-pol
         --batch-size 256 --critic-lr 1e-3
     python benchmarks/infadp_lqr.py --oracle fit --updates 15000 --batch-size 256 \
         --critic-lr 1e-3
+
+``--summary docs/results/infadp_lqr_n10_v256_30k_s*.json`` prints the table of such runs
+(the ratio at each evaluation, the first step within 5 %, whether it held, and per setting the
+IQM of the final ratios with its 95 % bootstrap CI) without training.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ import argparse
 import copy
 import json
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -165,6 +170,45 @@ def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any
                   f"error| mean {du.mean():.3f} max {du.max():.3f} N", flush=True)
 
 
+def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
+    """A Markdown table of ``--json`` outputs: one row per run, then one per setting.
+
+    Per run: the ratio at each evaluation, the first step within ``bar``, whether every later
+    evaluation stayed within it ("held"), and the final ratio. Per setting (the runs whose
+    config, steps and training episodes agree): how many ended within the bar and held it,
+    and the IQM of the final ratios with its 95 % bootstrap CI (agents.stats).
+    """
+    from agents.stats import iqm_ci
+
+    settings: dict[str, list[dict[str, Any]]] = {}
+    rows = ["| run | seed | steps | ratio at each evaluation | first within | held | final |",
+            "|---|---|---|---|---|---|---|"]
+    for path in paths:
+        with open(path) as f:
+            run = json.load(f)
+        ratios = [h["ratio"] for h in run["history"]]
+        inside = [r <= bar for r in ratios]
+        first = inside.index(True) if any(inside) else None
+        run["held"] = first is not None and all(inside[first:])
+        key = json.dumps([run["config"], run["steps"], run.get("train_episode_steps")],
+                         sort_keys=True)
+        settings.setdefault(key, []).append(run)
+        rows.append(f"| {Path(path).name} | {run['seed']} | {run['steps']} | "
+                    f"{', '.join(f'{r:.4g}' for r in ratios)} | "
+                    f"{'never' if first is None else run['history'][first]['step']} | "
+                    f"{'yes' if run['held'] else 'no'} | {ratios[-1]:.4f} |")
+    rows += ["", "| setting | runs | final within | held | IQM of the final ratio [95 % CI] |",
+             "|---|---|---|---|---|"]
+    for i, runs in enumerate(settings.values(), 1):
+        finals = [r["history"][-1]["ratio"] for r in runs]
+        point, low, high = iqm_ci(finals)
+        rows.append(f"| {i} ({runs[0]['steps']} steps, episodes "
+                    f"{runs[0].get('train_episode_steps') or 200}) | {len(runs)} | "
+                    f"{sum(f <= bar for f in finals)} | {sum(r['held'] for r in runs)} | "
+                    f"{point:.4f} [{low:.4f}, {high:.4f}] |")
+    return "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=40_000)
@@ -196,7 +240,12 @@ def main() -> None:
     ap.add_argument("--collect-every", type=int, default=8,
                     help="updates per 8-step env iteration in --oracle mode")
     ap.add_argument("--report-every", type=int, default=2000)
+    ap.add_argument("--summary", nargs="+", metavar="JSON",
+                    help="print the table of these --json outputs and exit (no training)")
     args = ap.parse_args()
+    if args.summary:
+        print(summarize_runs(args.summary))
+        return
     torch.set_num_threads(1)
 
     w = args.eval_half_width

@@ -364,3 +364,33 @@ def test_table_scripts_reject_a_directory_without_a_sweep(scripts: Any, tmp_path
         with pytest.raises(SystemExit) as info:
             main(argv)
         assert info.value.code == 2 and "sweep" in capsys.readouterr().err
+
+
+def test_infadp_lqr_summary_counts_the_bar_per_run_and_setting(
+        scripts: Any, tmp_path: Path) -> None:
+    """``infadp_lqr.py --summary``: first evaluation within 5 %, held or not, the final
+    ratio, and per setting the IQM of the final ratios (agents.stats on the same numbers)."""
+    from infadp_lqr import summarize_runs  # benchmarks/ is on the path (the scripts fixture)
+
+    config = {"prediction_steps": 10, "critic_hidden_sizes": [256, 256]}
+    runs = {0: [2.0, 1.04, 1.01, 1.003], 1: [1.2, 1.02, 1.3, 1.08], 2: [3.0, 1.5, 1.1, 1.06]}
+    paths = []
+    for seed, ratios in runs.items():
+        path = tmp_path / f"s{seed}.json"
+        path.write_text(json.dumps({
+            "seed": seed, "steps": 40, "train_episode_steps": 50, "config": config,
+            "history": [{"step": 10 * (i + 1), "ratio": r} for i, r in enumerate(ratios)]}))
+        paths.append(str(path))
+    other = tmp_path / "other.json"  # another setting: its own summary row
+    other.write_text(json.dumps({"seed": 0, "steps": 40, "train_episode_steps": None,
+                                 "config": config, "history": [{"step": 40, "ratio": 1.2}]}))
+    lines = summarize_runs([*paths, str(other)]).splitlines()
+    cells = {line.split(" | ")[0].strip("| "): line.strip("|").split(" | ") for line in lines}
+    assert [c.strip() for c in cells["s0.json"][4:]] == ["20", "yes", "1.0030"]
+    assert [c.strip() for c in cells["s1.json"][4:]] == ["20", "no", "1.0800"]
+    assert [c.strip() for c in cells["s2.json"][4:]] == ["never", "no", "1.0600"]
+    point, low, high = stats.iqm_ci([1.003, 1.08, 1.06])
+    setting = cells["1 (40 steps, episodes 50)"]
+    assert [c.strip() for c in setting[1:]] == [
+        "3", "1", "1", f"{point:.4f} [{low:.4f}, {high:.4f}]"]
+    assert [c.strip() for c in cells["2 (40 steps, episodes 200)"][1:4]] == ["1", "0", "0"]
