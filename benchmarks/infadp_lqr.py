@@ -209,6 +209,33 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
     return "\n".join(rows)
 
 
+def plot_runs(paths: list[str], figure: str, bar: float = 1.05) -> None:
+    """The ratio at each evaluation of these ``--json`` outputs, one line per run (symlog)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for path in paths:
+        with open(path) as f:
+            run = json.load(f)
+        steps = [h["step"] for h in run["history"]]
+        ax.plot(steps, [h["ratio"] - 1 for h in run["history"]], marker="o", ms=3,
+                ls="-" if run["steps"] <= 30_000 else "--",
+                label=f"{run['steps'] // 1000}k steps, seed {run['seed']}")
+    ax.axhline(bar - 1, color="k", lw=0.8, label=f"the bar: {100 * (bar - 1):.0f} % above LQR")
+    ax.set_yscale("symlog", linthresh=1e-3)  # a run may end a hair below LQR's finite return
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("INFADP cost / LQR cost - 1")
+    ax.set_title("INFADP (MLP) vs LQR, SmoothGym/DoubleIntegrator-v0, 20 starts")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    Path(figure).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure, dpi=120)
+    print(f"figure: {figure}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=40_000)
@@ -242,9 +269,15 @@ def main() -> None:
     ap.add_argument("--report-every", type=int, default=2000)
     ap.add_argument("--summary", nargs="+", metavar="JSON",
                     help="print the table of these --json outputs and exit (no training)")
+    ap.add_argument("--plot", metavar="PNG",
+                    help="with --summary: also draw their ratios over the steps here")
     args = ap.parse_args()
+    if args.plot and not args.summary:
+        ap.error("--plot draws the runs of --summary; give --summary JSON ...")
     if args.summary:
         print(summarize_runs(args.summary))
+        if args.plot:
+            plot_runs(args.summary, args.plot)
         return
     torch.set_num_threads(1)
 
