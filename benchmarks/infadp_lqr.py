@@ -174,15 +174,16 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
     """A Markdown table of ``--json`` outputs: one row per run, then one per setting.
 
     Per run: the ratio at each evaluation, the first step within ``bar``, whether every later
-    evaluation stayed within it ("held"), and the final ratio. Per setting (the runs whose
-    config, steps and training episodes agree): how many ended within the bar and held it,
-    and the IQM of the final ratios with its 95 % bootstrap CI (agents.stats).
+    evaluation stayed within it ("held"), the final ratio, and the one the held-out starts
+    selected (``--select-episodes``). Per setting (the runs whose config, steps and training
+    episodes agree): how many ended within the bar and held it, the IQM of the final ratios
+    with its 95 % bootstrap CI (agents.stats), and how many selected ratios are within.
     """
     from agents.stats import iqm_ci
 
     settings: dict[str, list[dict[str, Any]]] = {}
-    rows = ["| run | seed | steps | ratio at each evaluation | first within | held | final |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| run | seed | steps | ratio at each evaluation | first within | held | final "
+            "| selected (step: ratio) |", "|---|---|---|---|---|---|---|---|"]
     for path in paths:
         with open(path) as f:
             run = json.load(f)
@@ -196,17 +197,26 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
         rows.append(f"| {Path(path).name} | {run['seed']} | {run['steps']} | "
                     f"{', '.join(f'{r:.4g}' for r in ratios)} | "
                     f"{'never' if first is None else run['history'][first]['step']} | "
-                    f"{'yes' if run['held'] else 'no'} | {ratios[-1]:.4f} |")
-    rows += ["", "| setting | runs | final within | held | IQM of the final ratio [95 % CI] |",
-             "|---|---|---|---|---|"]
+                    f"{'yes' if run['held'] else 'no'} | {ratios[-1]:.4f} | "
+                    f"{_selected(run)} |")
+    rows += ["", "| setting | runs | final within | held | IQM of the final ratio [95 % CI] "
+             "| selected within |", "|---|---|---|---|---|---|"]
     for i, runs in enumerate(settings.values(), 1):
         finals = [r["history"][-1]["ratio"] for r in runs]
         point, low, high = iqm_ci(finals)
+        chosen = [r["select"]["ratio"] for r in runs if r.get("select")]
+        selected = f"{sum(c <= bar for c in chosen)} of {len(chosen)}" if chosen else "-"
         rows.append(f"| {i} ({runs[0]['steps']} steps, episodes "
                     f"{runs[0].get('train_episode_steps') or 200}) | {len(runs)} | "
                     f"{sum(f <= bar for f in finals)} | {sum(r['held'] for r in runs)} | "
-                    f"{point:.4f} [{low:.4f}, {high:.4f}] |")
+                    f"{point:.4f} [{low:.4f}, {high:.4f}] | {selected} |")
     return "\n".join(rows)
+
+
+def _selected(run: dict[str, Any]) -> str:
+    """``step: ratio`` of the evaluation the held-out starts selected (``-`` without them)."""
+    chosen = run.get("select")
+    return "-" if not chosen else f"{chosen['step']}: {chosen['ratio']:.4f}"
 
 
 def plot_runs(paths: list[str], figure: str, bar: float = 1.05) -> None:
@@ -260,6 +270,13 @@ def main() -> None:
     ap.add_argument("--eval-seed", type=int, default=10_000)
     ap.add_argument("--eval-half-width", type=float, default=0.5,
                     help="evaluation starts U[-w, w]^2 (0.5: the paper's work space)")
+    ap.add_argument("--select-episodes", type=int, default=0,
+                    help="also score every evaluation on this many held-out starts (seeds "
+                         "--select-seed ..) and report the evaluation they select (the best "
+                         "held-out return) on the test starts: model selection that never "
+                         "sees the starts it is scored on")
+    ap.add_argument("--select-seed", type=int, default=20_000,
+                    help="first seed of the held-out starts (the test starts: --eval-seed ..)")
     ap.add_argument("--json", help="write the numbers here")
     ap.add_argument("--oracle", choices=("value", "policy", "fit", "fitted"),
                     help="train one half against the exact other half (module docstring)")
@@ -272,6 +289,11 @@ def main() -> None:
     ap.add_argument("--plot", metavar="PNG",
                     help="with --summary: also draw their ratios over the steps here")
     args = ap.parse_args()
+    if args.select_episodes and not (
+            args.select_seed >= args.eval_seed + args.episodes
+            or args.eval_seed >= args.select_seed + args.select_episodes):
+        ap.error(f"--select-seed {args.select_seed}: the held-out starts overlap the test "
+                 f"starts (--eval-seed {args.eval_seed}, {args.episodes} episodes)")
     if args.plot and not args.summary:
         ap.error("--plot draws the runs of --summary; give --summary JSON ...")
     if args.summary:
@@ -310,30 +332,49 @@ def main() -> None:
 
         run_oracle(args.oracle, agent, args, ratio)
         return
+    held_out = None
+    if args.select_episodes:
+        held_out = evaluate_policy(lqr, ENV, episodes=args.select_episodes,
+                                   seed=args.select_seed, make_kwargs=kw).return_mean
     t0 = time.perf_counter()
     history = []
-    best = None
     while agent.global_step < args.steps:
         agent.learn(min(args.steps, agent.global_step + args.eval_every))
         res = evaluate_policy(agent.predict, ENV, episodes=args.episodes, seed=args.eval_seed,
                               make_kwargs=kw)
-        ratio = res.return_mean / lqr_res.return_mean
-        history.append({"step": agent.global_step, "return": res.return_mean, "ratio": ratio})
+        record = {"step": agent.global_step, "return": res.return_mean,
+                  "ratio": res.return_mean / lqr_res.return_mean}
+        shown = ""
+        if held_out is not None:  # the model-selection score, on starts the test never sees
+            sel = evaluate_policy(agent.predict, ENV, episodes=args.select_episodes,
+                                  seed=args.select_seed, make_kwargs=kw).return_mean
+            record.update(select_return=sel, select_ratio=sel / held_out)
+            shown = f"  held-out ratio {sel / held_out:.4f}"
+        history.append(record)
         print(f"step {agent.global_step:7d}  {time.perf_counter() - t0:7.1f} s  INFADP return "
-              f"{res.return_mean:.4f}  LQR {lqr_res.return_mean:.4f}  ratio {ratio:.4f}  "
-              f"{policy_summary(agent)}", flush=True)
-        best = res.return_mean
-    ratio = best / lqr_res.return_mean
-    verdict = "within" if ratio <= 1.05 else "NOT within"
-    print(f"final: INFADP {best:.4f} vs LQR {lqr_res.return_mean:.4f}: {100 * (ratio - 1):.2f} % "
-          f"above the LQR cost ({verdict} 5 %)")
+              f"{res.return_mean:.4f}  LQR {lqr_res.return_mean:.4f}  ratio "
+              f"{record['ratio']:.4f}{shown}  {policy_summary(agent)}", flush=True)
+    final = history[-1]
+    verdict = "within" if final["ratio"] <= 1.05 else "NOT within"
+    print(f"final: INFADP {final['return']:.4f} vs LQR {lqr_res.return_mean:.4f}: "
+          f"{100 * (final['ratio'] - 1):.2f} % above the LQR cost ({verdict} 5 %)")
+    selected = None
+    if held_out is not None:
+        selected = max(history, key=lambda h: h["select_return"])
+        verdict = "within" if selected["ratio"] <= 1.05 else "NOT within"
+        print(f"selected (the best held-out return, step {selected['step']}): INFADP "
+              f"{selected['return']:.4f}: {100 * (selected['ratio'] - 1):.2f} % above the LQR "
+              f"cost on the test starts ({verdict} 5 %)")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"lqr_return": lqr_res.return_mean, "infadp_return": best,
-                       "ratio": ratio, "history": history, "config": cfg.to_dict(),
+            json.dump({"lqr_return": lqr_res.return_mean, "infadp_return": final["return"],
+                       "ratio": final["ratio"], "history": history, "config": cfg.to_dict(),
                        "seed": args.seed, "steps": args.steps,
-                       "train_episode_steps": args.train_episode_steps}, f, indent=1)
-
+                       "train_episode_steps": args.train_episode_steps,
+                       "select": None if selected is None else {
+                           "episodes": args.select_episodes, "seed": args.select_seed,
+                           "lqr_return": held_out, "step": selected["step"],
+                           "ratio": selected["ratio"]}}, f, indent=1)
 
 if __name__ == "__main__":
     main()
