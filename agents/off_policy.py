@@ -262,6 +262,10 @@ class OffPolicyAgent(DeterministicActing):
         """Train until ``global_step == total_steps``; ``callback`` returning False stops early.
 
         The callback runs after every iteration (the only points where the state is complete).
+        ``total_steps`` is also the horizon of the learning-rate schedule (progress =
+        ``global_step / total_steps``): to stop for evaluations along one run, pass the run's
+        total every time and pause with the callback, since ``learn(next_evaluation_step)``
+        would decay a linear schedule to its final rate before every evaluation.
         """
         if isinstance(total_steps, bool) or int(total_steps) < 0:
             raise ValueError(f"total_steps must be >= 0, got {total_steps}")

@@ -53,6 +53,7 @@ import argparse
 import copy
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -168,6 +169,28 @@ def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any
                   f"{np.abs(err[:, 1]).mean():.2f} max {np.abs(err[:, 1]).max():.2f} (true "
                   f"|dV/dx2| up to {np.abs(true_grad[:, 1]).max():.1f})  implied |action "
                   f"error| mean {du.mean():.3f} max {du.max():.3f} N", flush=True)
+
+
+def train_with_evaluations(agent: INFADP, steps: int, every: int,
+                           evaluate: Callable[[INFADP], dict[str, Any]]) -> list[dict[str, Any]]:
+    """Train ``agent`` to ``steps``, pausing every ``every`` steps for ``evaluate(agent)``.
+
+    One horizon, ``steps``, for every ``learn`` call: the linear schedule's progress is
+    ``global_step`` over learn()'s ``total_steps``, so ``learn(next evaluation step)`` would
+    decay the rates to their final value before every evaluation. The callback pauses instead.
+    Returns the evaluations' records.
+    """
+    history: list[dict[str, Any]] = []
+    pause_at = 0
+
+    def until_pause(agent: INFADP, finished: Any) -> bool:
+        return agent.global_step < pause_at
+
+    while agent.global_step < steps:
+        pause_at = min(steps, agent.global_step + every)
+        agent.learn(steps, until_pause)
+        history.append(evaluate(agent))
+    return history
 
 
 def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
@@ -336,10 +359,8 @@ def main() -> None:
     if args.select_episodes:
         held_out = evaluate_policy(lqr, ENV, episodes=args.select_episodes,
                                    seed=args.select_seed, make_kwargs=kw).return_mean
-    t0 = time.perf_counter()
-    history = []
-    while agent.global_step < args.steps:
-        agent.learn(min(args.steps, agent.global_step + args.eval_every))
+
+    def evaluation(agent: INFADP) -> dict[str, Any]:
         res = evaluate_policy(agent.predict, ENV, episodes=args.episodes, seed=args.eval_seed,
                               make_kwargs=kw)
         record = {"step": agent.global_step, "return": res.return_mean,
@@ -350,10 +371,13 @@ def main() -> None:
                                   seed=args.select_seed, make_kwargs=kw).return_mean
             record.update(select_return=sel, select_ratio=sel / held_out)
             shown = f"  held-out ratio {sel / held_out:.4f}"
-        history.append(record)
         print(f"step {agent.global_step:7d}  {time.perf_counter() - t0:7.1f} s  INFADP return "
               f"{res.return_mean:.4f}  LQR {lqr_res.return_mean:.4f}  ratio "
               f"{record['ratio']:.4f}{shown}  {policy_summary(agent)}", flush=True)
+        return record
+
+    t0 = time.perf_counter()
+    history = train_with_evaluations(agent, args.steps, args.eval_every, evaluation)
     final = history[-1]
     verdict = "within" if final["ratio"] <= 1.05 else "NOT within"
     print(f"final: INFADP {final['return']:.4f} vs LQR {lqr_res.return_mean:.4f}: "

@@ -396,3 +396,36 @@ def test_infadp_lqr_summary_counts_the_bar_per_run_and_setting(
     assert [c.strip() for c in setting[1:]] == [
         "3", "1", "1", f"{point:.4f} [{low:.4f}, {high:.4f}]", "2 of 2"]
     assert [c.strip() for c in cells["2 (40 steps, episodes 200)"][1:4]] == ["1", "0", "0"]
+
+
+def test_infadp_lqr_evaluations_do_not_restart_the_schedule(scripts: Any) -> None:
+    """The benchmark's evaluation pauses leave the run as one uninterrupted ``learn``: the
+    same rates at each pause (the linear decay over the whole run, not to its final rate
+    before every evaluation, as ``learn(next evaluation step)`` would) and the same weights."""
+    import torch
+    from infadp_lqr import train_with_evaluations
+
+    from agents.envs import make_env
+    from agents.infadp import INFADP, INFADPConfig
+
+    cfg = INFADPConfig(buffer_size=500, learning_starts=16, batch_size=8, prediction_steps=2,
+                       critic_hidden_sizes=(8, 8), lr_schedule="linear", lr_final_fraction=0.1)
+
+    def agent() -> INFADP:
+        return INFADP(make_env(DI), "mlp", {"hidden_sizes": [8]}, cfg, seed=3)
+
+    def lr(a: INFADP) -> float:
+        return a.actor_opt.param_groups[0]["lr"]
+
+    full, seen = agent(), {}
+    full.learn(96, lambda a, _: seen.update({a.global_step: lr(a)}))
+    paused = agent()
+    history = train_with_evaluations(paused, 96, 32, lambda a: {"step": a.global_step,
+                                                                "lr": lr(a)})
+    assert [h["step"] for h in history] == [32, 64, 96]
+    assert [h["lr"] for h in history] == [seen[32], seen[64], seen[96]]
+    assert seen[32] == pytest.approx(cfg.actor_lr * (1 - 0.9 * 32 / 96), rel=1e-12)
+    for a, b in zip(full.actor.parameters(), paused.actor.parameters(), strict=True):
+        assert torch.equal(a, b)
+    restarted = agent().learn(32)  # what the pause avoids: the decay ends at each evaluation
+    assert lr(restarted) == pytest.approx(0.1 * cfg.actor_lr, rel=1e-12) != seen[32]
