@@ -443,7 +443,7 @@ def _check_env_kwargs(evaluation: Mapping[str, Any], flags: EvalFlags,
 
 
 def _check_make_kwargs(env: str, env_kwargs: dict[str, Any], key: str,
-                            section: str = "[train]/[grid]") -> None:
+                       section: str = "[train]/[grid]") -> None:
     """SpecError unless ``gym.make(env, **env_kwargs)`` builds and resets."""
     from agents.evaluate import check_env_kwargs
 
