@@ -42,9 +42,10 @@ iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-pol
     python benchmarks/infadp_lqr.py --oracle fit --updates 15000 --batch-size 256 \
         --critic-lr 1e-3
 
-``--summary docs/results/infadp_lqr_n10_v256_30k_s*.json`` prints the table of such runs
-(the ratio at each evaluation, the first step within 5 %, whether it held, and per setting the
-IQM of the final ratios with its 95 % bootstrap CI) without training.
+``--summary docs/results/infadp_lqr_linear60k_s*.json`` prints the table of such runs (the
+ratio at each evaluation, the first step within 5 %, the step from which it stays within, and
+per setting the IQM of the final ratios with its 95 % bootstrap CI) without training;
+``--plot PNG`` draws them.
 """
 
 from __future__ import annotations
@@ -196,30 +197,35 @@ def train_with_evaluations(agent: INFADP, steps: int, every: int,
 def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
     """A Markdown table of ``--json`` outputs: one row per run, then one per setting.
 
-    Per run: the ratio at each evaluation, the first step within ``bar``, whether every later
-    evaluation stayed within it ("held"), the final ratio, and the one the held-out starts
-    selected (``--select-episodes``). Per setting (the runs whose config, steps and training
-    episodes agree): how many ended within the bar and held it, the IQM of the final ratios
-    with its 95 % bootstrap CI (agents.stats), and how many selected ratios are within.
+    Per run: the ratio at each evaluation, the first step within ``bar``, the step from which
+    every evaluation is within it ("within from": ``never`` if the last one is not), whether
+    it held from the first ("held"), the final ratio, and the one the held-out starts selected
+    (``--select-episodes``). Per setting (the runs whose config, steps and training episodes
+    agree): how many ended within the bar and held it, the IQM of the final ratios with its
+    95 % bootstrap CI (agents.stats), and how many selected ratios are within.
     """
     from agents.stats import iqm_ci
 
     settings: dict[str, list[dict[str, Any]]] = {}
-    rows = ["| run | seed | steps | ratio at each evaluation | first within | held | final "
-            "| selected (step: ratio) |", "|---|---|---|---|---|---|---|---|"]
+    rows = ["| run | seed | steps | ratio at each evaluation | first within | within from "
+            "| held | final | selected (step: ratio) |", "|---|---|---|---|---|---|---|---|---|"]
     for path in paths:
         with open(path) as f:
             run = json.load(f)
+        steps = [h["step"] for h in run["history"]]
         ratios = [h["ratio"] for h in run["history"]]
         inside = [r <= bar for r in ratios]
         first = inside.index(True) if any(inside) else None
-        run["held"] = first is not None and all(inside[first:])
+        outside = [i for i, ok in enumerate(inside) if not ok]
+        settled = None if not inside[-1] else (outside[-1] + 1 if outside else 0)
+        run["held"] = first is not None and first == settled
         key = json.dumps([run["config"], run["steps"], run.get("train_episode_steps")],
                          sort_keys=True)
         settings.setdefault(key, []).append(run)
         rows.append(f"| {Path(path).name} | {run['seed']} | {run['steps']} | "
                     f"{', '.join(f'{r:.4g}' for r in ratios)} | "
-                    f"{'never' if first is None else run['history'][first]['step']} | "
+                    f"{'never' if first is None else steps[first]} | "
+                    f"{'never' if settled is None else steps[settled]} | "
                     f"{'yes' if run['held'] else 'no'} | {ratios[-1]:.4f} | "
                     f"{_selected(run)} |")
     rows += ["", "| setting | runs | final within | held | IQM of the final ratio [95 % CI] "

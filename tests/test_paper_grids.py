@@ -373,11 +373,12 @@ def test_infadp_lqr_summary_counts_the_bar_per_run_and_setting(
     from infadp_lqr import summarize_runs  # benchmarks/ is on the path (the scripts fixture)
 
     config = {"prediction_steps": 10, "critic_hidden_sizes": [256, 256]}
-    runs = {0: [2.0, 1.04, 1.01, 1.003], 1: [1.2, 1.02, 1.3, 1.08], 2: [3.0, 1.5, 1.1, 1.06]}
+    runs = {0: [2.0, 1.04, 1.01, 1.003], 1: [1.2, 1.02, 1.3, 1.08], 2: [3.0, 1.5, 1.1, 1.06],
+            3: [1.3, 1.01, 1.2, 1.04]}  # s3: out again at 30, within from 40
     paths = []
     for seed, ratios in runs.items():
         path = tmp_path / f"s{seed}.json"
-        select = {"step": 20, "ratio": ratios[1]} if seed < 2 else None  # s2: no held-out
+        select = {"step": 20, "ratio": ratios[1]} if seed != 2 else None  # s2: no held-out
         path.write_text(json.dumps({
             "seed": seed, "steps": 40, "train_episode_steps": 50, "config": config,
             "history": [{"step": 10 * (i + 1), "ratio": r} for i, r in enumerate(ratios)],
@@ -388,13 +389,17 @@ def test_infadp_lqr_summary_counts_the_bar_per_run_and_setting(
                                  "config": config, "history": [{"step": 40, "ratio": 1.2}]}))
     lines = summarize_runs([*paths, str(other)]).splitlines()
     cells = {line.split(" | ")[0].strip("| "): line.strip("|").split(" | ") for line in lines}
-    assert [c.strip() for c in cells["s0.json"][4:]] == ["20", "yes", "1.0030", "20: 1.0400"]
-    assert [c.strip() for c in cells["s1.json"][4:]] == ["20", "no", "1.0800", "20: 1.0200"]
-    assert [c.strip() for c in cells["s2.json"][4:]] == ["never", "no", "1.0600", "-"]
-    point, low, high = stats.iqm_ci([1.003, 1.08, 1.06])
+    assert [c.strip() for c in cells["s0.json"][4:]] == ["20", "20", "yes", "1.0030",
+                                                         "20: 1.0400"]
+    assert [c.strip() for c in cells["s1.json"][4:]] == ["20", "never", "no", "1.0800",
+                                                         "20: 1.0200"]
+    assert [c.strip() for c in cells["s2.json"][4:]] == ["never", "never", "no", "1.0600", "-"]
+    assert [c.strip() for c in cells["s3.json"][4:]] == ["20", "40", "no", "1.0400",
+                                                         "20: 1.0100"]
+    point, low, high = stats.iqm_ci([1.003, 1.08, 1.06, 1.04])
     setting = cells["1 (40 steps, episodes 50)"]
     assert [c.strip() for c in setting[1:]] == [
-        "3", "1", "1", f"{point:.4f} [{low:.4f}, {high:.4f}]", "2 of 2"]
+        "4", "2", "1", f"{point:.4f} [{low:.4f}, {high:.4f}]", "3 of 3"]
     assert [c.strip() for c in cells["2 (40 steps, episodes 200)"][1:4]] == ["1", "0", "0"]
 
 
