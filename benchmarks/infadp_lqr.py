@@ -219,9 +219,7 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
         outside = [i for i, ok in enumerate(inside) if not ok]
         settled = None if not inside[-1] else (outside[-1] + 1 if outside else 0)
         run["held"] = first is not None and first == settled
-        key = json.dumps([run["config"], run["steps"], run.get("train_episode_steps")],
-                         sort_keys=True)
-        settings.setdefault(key, []).append(run)
+        settings.setdefault(_setting(run), []).append(run)
         rows.append(f"| {Path(path).name} | {run['seed']} | {run['steps']} | "
                     f"{', '.join(f'{r:.4g}' for r in ratios)} | "
                     f"{'never' if first is None else steps[first]} | "
@@ -235,11 +233,27 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
         point, low, high = iqm_ci(finals)
         chosen = [r["select"]["ratio"] for r in runs if r.get("select")]
         selected = f"{sum(c <= bar for c in chosen)} of {len(chosen)}" if chosen else "-"
-        rows.append(f"| {i} ({runs[0]['steps']} steps, episodes "
-                    f"{runs[0].get('train_episode_steps') or 200}) | {len(runs)} | "
+        rows.append(f"| {_setting_label(i, runs[0])} | {len(runs)} | "
                     f"{sum(f <= bar for f in finals)} | {sum(r['held'] for r in runs)} | "
                     f"{point:.4f} [{low:.4f}, {high:.4f}] | {selected} |")
     return "\n".join(rows)
+
+
+def _setting(run: dict[str, Any]) -> str:
+    """What makes runs one setting: everything they record but the seed and the results.
+
+    Outputs without ``lr_horizon`` predate the schedule fix: a linear schedule there restarted
+    at every evaluation (docs/model_based.md, the rows marked with a dagger).
+    """
+    return json.dumps([run["config"], run["steps"], run.get("train_episode_steps"),
+                       run.get("lr_horizon")], sort_keys=True)
+
+
+def _setting_label(i: int, run: dict[str, Any]) -> str:
+    label = f"{i} ({run['steps']} steps, episodes {run.get('train_episode_steps') or 200}"
+    if run["config"].get("lr_schedule") == "linear":
+        label += ", linear decay" if run.get("lr_horizon") else ", saw-tooth decay"
+    return label + ")"
 
 
 def _selected(run: dict[str, Any]) -> str:
@@ -249,22 +263,33 @@ def _selected(run: dict[str, Any]) -> str:
 
 
 def plot_runs(paths: list[str], figure: str, bar: float = 1.05) -> None:
-    """The ratio at each evaluation of these ``--json`` outputs, one line per run (symlog)."""
+    """The ratio at each evaluation of these ``--json`` outputs, one line per run (log scale),
+    one line style per setting (numbered as :func:`summarize_runs` numbers them)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    settings: list[str] = []  # numbered as in summarize_runs: in the order first seen
     for path in paths:
         with open(path) as f:
             run = json.load(f)
+        key = _setting(run)
+        if key not in settings:
+            settings.append(key)
+        i = settings.index(key)
         steps = [h["step"] for h in run["history"]]
         ax.plot(steps, [h["ratio"] - 1 for h in run["history"]], marker="o", ms=3,
-                ls="-" if run["steps"] <= 30_000 else "--",
-                label=f"{run['steps'] // 1000}k steps, seed {run['seed']}")
+                ls=("-", "--", ":", "-.")[i % 4], color=f"C{run['seed'] % 10}",
+                label=f"setting {i + 1}, seed {run['seed']}")
     ax.axhline(bar - 1, color="k", lw=0.8, label=f"the bar: {100 * (bar - 1):.0f} % above LQR")
-    ax.set_yscale("symlog", linthresh=1e-3)  # a run may end a hair below LQR's finite return
+    low = min(min(line.get_ydata()) for line in ax.get_lines())
+    if low > 0:
+        ax.set_yscale("log")
+    else:  # a run may end a hair below LQR's finite-episode return
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_ylim(bottom=1.5 * low)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("INFADP cost / LQR cost - 1")
     ax.set_title("INFADP (MLP) vs LQR, SmoothGym/DoubleIntegrator-v0, 20 starts")
@@ -401,6 +426,7 @@ def main() -> None:
                        "ratio": final["ratio"], "history": history, "config": cfg.to_dict(),
                        "seed": args.seed, "steps": args.steps,
                        "train_episode_steps": args.train_episode_steps,
+                       "lr_horizon": args.steps,  # the schedule decays over the whole run
                        "select": None if selected is None else {
                            "episodes": args.select_episodes, "seed": args.select_seed,
                            "lqr_return": held_out, "step": selected["step"],
