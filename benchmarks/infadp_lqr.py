@@ -10,8 +10,8 @@ Trains INFADP, then evaluates it and the LQR policy ``a = clip(-K x)`` from the 
         --critic-lr 8e-5 --eval-every 200000       # table 9 at the original's budget
     python benchmarks/infadp_lqr.py --steps 60000 --prediction-steps 10 --actor-lr 1e-4 \
         --critic-lr 3e-4 --batch-size 256 --gradient-steps 4 --lr-schedule linear \
-        --critic-hidden 256 256 --train-episode-steps 50 --eval-every 10000
-                                                   # within 5 % of LQR (docs/model_based.md)
+        --critic-hidden 256 256 --train-episode-steps 50 --eval-every 5000 \
+        --select-episodes 20       # within 5 % of LQR on every seed (docs/model_based.md)
 
 The defaults here are not table 9's learning rates (3e-5 / 8e-5 need hundreds of thousands of
 updates: the original example ran 350k iterations, 111 min here beside other jobs); every evaluation
@@ -431,6 +431,7 @@ def main() -> None:
                            "episodes": args.select_episodes, "seed": args.select_seed,
                            "lqr_return": held_out, "step": selected["step"],
                            "ratio": selected["ratio"]}}, f, indent=1)
+
 
 if __name__ == "__main__":
     main()
