@@ -206,12 +206,10 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
     """
     from agents.stats import iqm_ci
 
-    settings: dict[str, list[dict[str, Any]]] = {}
+    settings: dict[int, list[dict[str, Any]]] = {}
     rows = ["| run | seed | steps | ratio at each evaluation | first within | within from "
             "| held | final | selected (step: ratio) |", "|---|---|---|---|---|---|---|---|---|"]
-    for path in paths:
-        with open(path) as f:
-            run = json.load(f)
+    for path, run, setting in read_runs(paths):
         steps = [h["step"] for h in run["history"]]
         ratios = [h["ratio"] for h in run["history"]]
         inside = [r <= bar for r in ratios]
@@ -219,7 +217,7 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
         outside = [i for i, ok in enumerate(inside) if not ok]
         settled = None if not inside[-1] else (outside[-1] + 1 if outside else 0)
         run["held"] = first is not None and first == settled
-        settings.setdefault(_setting(run), []).append(run)
+        settings.setdefault(setting, []).append(run)
         rows.append(f"| {Path(path).name} | {run['seed']} | {run['steps']} | "
                     f"{', '.join(f'{r:.4g}' for r in ratios)} | "
                     f"{'never' if first is None else steps[first]} | "
@@ -228,7 +226,7 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
                     f"{_selected(run)} |")
     rows += ["", "| setting | runs | final within | held | IQM of the final ratio [95 % CI] "
              "| selected within |", "|---|---|---|---|---|---|"]
-    for i, runs in enumerate(settings.values(), 1):
+    for i, runs in settings.items():
         finals = [r["history"][-1]["ratio"] for r in runs]
         point, low, high = iqm_ci(finals)
         chosen = [r["select"]["ratio"] for r in runs if r.get("select")]
@@ -237,6 +235,21 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
                     f"{sum(f <= bar for f in finals)} | {sum(r['held'] for r in runs)} | "
                     f"{point:.4f} [{low:.4f}, {high:.4f}] | {selected} |")
     return "\n".join(rows)
+
+
+def read_runs(paths: list[str]) -> list[tuple[str, dict[str, Any], int]]:
+    """``(path, run, setting)`` of each ``--json`` output; settings are numbered from 1 in the
+    order first seen (the runs that agree in everything but the seed, :func:`_setting`)."""
+    keys: list[str] = []
+    out = []
+    for path in paths:
+        with open(path) as f:
+            run = json.load(f)
+        key = _setting(run)
+        if key not in keys:
+            keys.append(key)
+        out.append((path, run, keys.index(key) + 1))
+    return out
 
 
 def _setting(run: dict[str, Any]) -> str:
@@ -271,18 +284,11 @@ def plot_runs(paths: list[str], figure: str, bar: float = 1.05) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    settings: list[str] = []  # numbered as in summarize_runs: in the order first seen
-    for path in paths:
-        with open(path) as f:
-            run = json.load(f)
-        key = _setting(run)
-        if key not in settings:
-            settings.append(key)
-        i = settings.index(key)
+    for _, run, i in read_runs(paths):
         steps = [h["step"] for h in run["history"]]
         ax.plot(steps, [h["ratio"] - 1 for h in run["history"]], marker="o", ms=3,
-                ls=("-", "--", ":", "-.")[i % 4], color=f"C{run['seed'] % 10}",
-                label=f"setting {i + 1}, seed {run['seed']}")
+                ls=("-", "--", ":", "-.")[(i - 1) % 4], color=f"C{run['seed'] % 10}",
+                label=f"setting {i}, seed {run['seed']}")
     ax.axhline(bar - 1, color="k", lw=0.8, label=f"the bar: {100 * (bar - 1):.0f} % above LQR")
     low = min(min(line.get_ydata()) for line in ax.get_lines())
     if low > 0:
