@@ -624,10 +624,23 @@ def _log_tail(run_dir: Path) -> str:
     return lines[-1].strip() if lines else ""
 
 
+def _stop_request(exc: BaseException) -> bool:
+    """Whether ``exc`` stops a point from outside rather than failing it.
+
+    Outside training (where ``agents.train`` checkpoints on SIGINT / SIGTERM itself) a stop
+    arrives as a ``KeyboardInterrupt`` (Ctrl-C, ``ray.cancel``) or, in a Ray worker, as the
+    ``SystemExit`` carrying ``ray_terminate_msg`` that Ray's SIGTERM handler raises when the
+    driver died or the node is stopped. Any other ``SystemExit`` is a command-line error.
+    """
+    return isinstance(exc, KeyboardInterrupt) or (
+        isinstance(exc, SystemExit) and hasattr(exc, "ray_terminate_msg"))
+
+
 def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
-    """Train (or resume) and evaluate one point; never raises: the outcome is in status.json.
+    """Train (or resume) and evaluate one point; the outcome is in status.json.
 
     Returns ``{"name", "state", "error"}``: state ``done``, ``interrupted`` or ``failed``.
+    Raises only Ray's own exit request, after recording the point as ``interrupted``.
     """
     run_dir = Path(task["dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -680,11 +693,13 @@ def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
             _write_json(run_dir / EVAL_FILE, result)
         _set_status(run_dir, "done", eval_s=time.time() - t0, finished=time.time())
         return {"name": point["name"], "state": "done", "error": None}
-    except KeyboardInterrupt:  # a stop request outside training: resumable, not failed
-        with contextlib.suppress(OSError):
-            _set_status(run_dir, "interrupted", error=None)
-        return {"name": point["name"], "state": "interrupted", "error": None}
     except BaseException as exc:  # noqa: BLE001 - a point's failure must not stop the sweep
+        if _stop_request(exc):  # resumable, not failed
+            with contextlib.suppress(OSError):
+                _set_status(run_dir, "interrupted", error=None)
+            if isinstance(exc, SystemExit):
+                raise  # Ray asked its worker to exit: let it
+            return {"name": point["name"], "state": "interrupted", "error": None}
         message = f"{type(exc).__name__}: {exc}"
         if isinstance(exc, SystemExit):  # a command-line error: its message is in the log
             message = _log_tail(run_dir) or message

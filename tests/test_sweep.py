@@ -378,6 +378,49 @@ def test_a_failed_point_does_not_stop_the_others(tmp_path: Path,
     assert sweep.read_status(ok)["attempts"] == 1
 
 
+def _ray_exit() -> BaseException:
+    """The SystemExit Ray's SIGTERM handler raises in a worker (its own helper when installed)."""
+    try:
+        from ray._raylet import raise_sys_exit_with_custom_error_message
+    except ImportError:
+        exc = SystemExit(1)
+        exc.ray_terminate_msg = "The process receives a SIGTERM."  # type: ignore[attr-defined]
+        return exc
+    try:
+        raise_sys_exit_with_custom_error_message("The process receives a SIGTERM.", 1)
+    except SystemExit as exc:
+        return exc
+    raise AssertionError("Ray's helper did not raise")
+
+
+@pytest.mark.parametrize("case", ["ray-exit", "ctrl-c", "cli-error"])
+def test_a_stop_outside_training_is_resumable_not_a_failure(
+        case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A stop that reaches run_point itself (not agents.train's checkpointing handler) leaves
+    # the point interrupted, so that a rerun resumes it; only a real error marks it failed.
+    import agents.train
+
+    raised = {"ray-exit": _ray_exit(), "ctrl-c": KeyboardInterrupt(),
+              "cli-error": SystemExit(2)}[case]
+
+    def stopped(argv: list[str]) -> int:
+        raise raised
+
+    monkeypatch.setattr(agents.train, "main", stopped)
+    point = expand(SPEC).points[0]
+    run_dir = tmp_path / point.name
+    task = sweep.task_of(point, tmp_path, {"cpus": 1})
+    if case == "ray-exit":  # Ray's request to exit goes on to Ray, recorded first
+        with pytest.raises(SystemExit):
+            sweep.run_point(task)
+    else:
+        result = sweep.run_point(task)
+        assert result["state"] == {"ctrl-c": "interrupted", "cli-error": "failed"}[case]
+    state = sweep.read_status(run_dir)["state"]
+    assert state == ("failed" if case == "cli-error" else "interrupted")
+    assert sweep.point_state(run_dir, point.eval) == ("failed" if case == "cli-error" else "new")
+
+
 # -- Ray ----------------------------------------------------------------------------------------
 
 
