@@ -195,7 +195,8 @@ def test_original_initialisation_and_softplus_k() -> None:
     from agents.actors import make_actor
 
     g = make_actor("lipsnet-g-env", 2, 1, {"k_init": 1.0, "k_init_softplus": True})
-    assert float(g.lipschitz(torch.zeros(1, 2))) == pytest.approx(math.log1p(math.e), rel=1e-5)
+    k0 = g.lipschitz(torch.zeros(1, 2)).detach().item()
+    assert k0 == pytest.approx(math.log1p(math.e), rel=1e-5)
     with pytest.raises(ValueError, match="init"):
         make_actor("lipsnet-l-env", 2, 1, {"init": "kaiming"})
 
