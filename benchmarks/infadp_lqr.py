@@ -61,31 +61,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.envs import make_env
-from agents.evaluate import evaluate_policy
-from agents.infadp import INFADP, INFADPConfig
+from agents.algorithms.envs import make_env
+from agents.algorithms.infadp import INFADP, INFADPConfig
+from agents.algorithms.lqr import lqr_gain, lqr_matrices, lqr_value_matrix
+from agents.runs.evaluate import evaluate_policy
 
 ENV = "SmoothGym/DoubleIntegrator-v0"
-
-
-DT = 0.05
-A_MAT = np.array([[1.0, DT], [0.0, 1.0]])  # x' = A x + B a (implicit Euler, A nilpotent)
-B_MAT = np.array([[DT * DT], [DT]])
-Q_MAT, R_MAT = np.diag([2.0, 1.0]), np.eye(1)
-
-
-def lqr_value_matrix(gamma: float = 0.99) -> np.ndarray:
-    """P of the discounted LQR value ``V*(x) = -x'Px`` (the DARE of ``sqrt(gamma) A, B``)."""
-    from scipy.linalg import solve_discrete_are
-
-    return solve_discrete_are(A_MAT * np.sqrt(gamma), B_MAT * np.sqrt(gamma), Q_MAT, R_MAT)
-
-
-def lqr_gain(gamma: float = 0.99) -> np.ndarray:
-    """The discounted LQR gain K (a = -K x) of the implicit-Euler double integrator."""
-    p = lqr_value_matrix(gamma)
-    b_s, a_s = B_MAT * np.sqrt(gamma), A_MAT * np.sqrt(gamma)
-    return np.linalg.solve(R_MAT + b_s.T @ p @ b_s, b_s.T @ p @ a_s)
 
 
 class QuadraticValue(torch.nn.Module):
@@ -126,6 +107,7 @@ def run_oracle(mode: str, agent: INFADP, args: argparse.Namespace, evaluate: Any
     """Train one half of INFADP against the exact other half (module docstring); ``value``
     replaces the exact value in ``value`` mode."""
     p, gain, gamma = lqr_value_matrix(), lqr_gain(), agent.config.gamma
+    _, B_MAT, _, R_MAT = lqr_matrices()
     exact = QuadraticValue(p)
     if mode == "fitted":
         actor = agent.actor
@@ -202,9 +184,9 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
     it held from the first ("held"), the final ratio, and the one the held-out starts selected
     (``--select-episodes``). Per setting (the runs whose config, steps and training episodes
     agree): how many ended within the bar and held it, the IQM of the final ratios with its
-    95 % bootstrap CI (agents.stats), and how many selected ratios are within.
+    95 % bootstrap CI (agents.analysis.stats), and how many selected ratios are within.
     """
-    from agents.stats import iqm_ci
+    from agents.analysis.stats import iqm_ci
 
     settings: dict[int, list[dict[str, Any]]] = {}
     rows = ["| run | seed | steps | ratio at each evaluation | first within | within from "

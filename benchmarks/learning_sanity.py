@@ -6,8 +6,9 @@ The double integrator (paper section 4.1, appendix E) is linear-quadratic, so it
 policy is known: the discounted DARE gain K (about [1.1776, 1.6861] for gamma = 0.99),
 a = -K x. The script
 
-1. computes K from the env's discretised dynamics by Riccati iteration (independently of the
-   env code: A = [[1, dt], [0, 1]], B = [[dt^2], [dt]], Q = diag(2, 1), R = 1, dt = 0.05);
+1. computes K from the env's discretised dynamics by Riccati iteration
+   (:mod:`agents.algorithms.lqr`: A = [[1, dt], [0, 1]], B = [[dt^2], [dt]], Q = diag(2, 1),
+   R = 1, dt = 0.05);
 2. trains TD3 with the MLP actor for ``--steps`` env steps per seed, evaluating the
    deterministic actor every ``--eval-every`` steps. Paper table 13 defaults except three
    (flags below): 1000 random steps instead of 25,000 (uniform forces in [-5, 5] drive the
@@ -16,7 +17,7 @@ a = -K x. The script
    buffer: with 1e6 the critic's squared error stays in the thousands and neither this TD3
    nor SB3's gets near the optimum), and actor lr 1e-4 instead of 1e-3 (less oscillation);
 3. evaluates the trained actor and the LQR policy on the *same* seeded start states
-   (``agents.evaluate.evaluate_policy``, same seeds), prints both, and the ratio;
+   (``agents.runs.evaluate.evaluate_policy``, same seeds), prints both, and the ratio;
 4. draws the learning curves against the LQR line (matplotlib, Agg backend).
 
 Pass criterion (stated budget): after 100,000 env steps the median over the seeds (3 by
@@ -34,31 +35,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from agents import TD3, TD3Config, evaluate_policy, make_env
+from agents.algorithms.lqr import LQR
 
-from agents import TD3, TD3Config, evaluate_policy, make_env  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 ENV_ID = "SmoothGym/DoubleIntegrator-v0"
-DT, GAMMA = 0.05, 0.99
-
-
-def lqr_gain(gamma: float = GAMMA, dt: float = DT, iters: int = 20_000) -> np.ndarray:
-    """Discounted DARE gain for reward -(x'Qx + a'Ra), by Riccati value iteration."""
-    A = np.array([[1.0, dt], [0.0, 1.0]])
-    B = np.array([[dt * dt], [dt]])
-    Q, R = np.diag([2.0, 1.0]), np.array([[1.0]])
-    P = np.zeros((2, 2))
-    for _ in range(iters):
-        G = R + gamma * B.T @ P @ B
-        K = gamma * np.linalg.solve(G, B.T @ P @ A)
-        P_new = Q + gamma * A.T @ P @ A - gamma * A.T @ P @ B @ K
-        if np.max(np.abs(P_new - P)) < 1e-12:
-            P = P_new
-            break
-        P = P_new
-    G = R + gamma * B.T @ P @ B
-    return (gamma * np.linalg.solve(G, B.T @ P @ A)).ravel()
+GAMMA = 0.99
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,11 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
 
-    K = lqr_gain()
+    lqr = LQR(GAMMA)
+    K = lqr.gain.ravel()
     print(f"discounted LQR gain K = [{K[0]:.4f}, {K[1]:.4f}]  (expected: [1.1776, 1.6861])")
-
-    def lqr(obs: np.ndarray) -> np.ndarray:
-        return np.array([-K @ np.asarray(obs, dtype=np.float64)])
 
     eval_seed = 1_000_000
     lqr_res = evaluate_policy(lqr, ENV_ID, episodes=args.episodes, seed=eval_seed)

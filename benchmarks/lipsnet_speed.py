@@ -28,16 +28,13 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import torch
 from torch import Tensor, nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from lipsnet import LipsNet, cpp, training_path  # noqa: E402
+from lipsnet import LipsNet, cpp, training_path
 
 SIZES = [(2, 1), (15, 1), (24, 6), (376, 17)]
 BATCHES = [1, 100, 256]

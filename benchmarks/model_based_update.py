@@ -1,7 +1,8 @@
 """Model-based update speed: one model rollout per update against one per step.
 
 INFADP and SPIL read the value step's targets from the rollout the policy step differentiates
-(``agents.model_based``). The baseline is the same update with each step rolling the model
+(``agents.algorithms.model_based``). The baseline is the same update with each step rolling the
+model
 itself (the losses' default when no rollout is passed). Both run on identical agents,
 interleaved in rounds, one torch thread; prints CPU seconds per update and the ratio.
 
@@ -15,10 +16,10 @@ import time
 
 import torch
 
-from agents.envs import make_env
-from agents.infadp import INFADP
-from agents.model_based import ModelBasedAgent
-from agents.spil import SPIL
+from agents.algorithms.envs import make_env
+from agents.algorithms.infadp import INFADP
+from agents.algorithms.model_based import ModelBasedAgent
+from agents.algorithms.spil import SPIL
 
 CASES = [("infadp", "SmoothGym/DoubleIntegrator-v0", "mlp"),
          ("spil", "SmoothGym/VehicleSine-v0", "mlp"),

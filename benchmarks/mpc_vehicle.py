@@ -16,17 +16,52 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 import smoothgym  # noqa: F401  (registers the envs)
-from agents.mpc import MPC, MPCConfig
+from agents.algorithms.mpc import MPCConfig, MPCController
+from agents.runs.evaluate import Step, evaluate_policy
 from smoothgym.dynamics.models import model_for_env
-from smoothgym.metrics import fluctuation_ratio
 
 IDS = {"sine": "SmoothGym/VehicleSine-v0", "double_line": "SmoothGym/VehicleDoubleLine-v0"}
+
+
+class CheckedMPC(MPCController):
+    """MPC that, every ``check_every`` steps, compares the cost of each plan it used with a
+    ``check_iterations``-iteration solve from four starts (the zero plan, the used plan, two
+    random plans): the relative gaps say how close to optimal the per-step solution is."""
+
+    def __init__(self, model: Any, config: MPCConfig, check_every: int,
+                 check_iterations: int) -> None:
+        super().__init__(model, config)
+        self.check_every, self.check_iterations = check_every, check_iterations
+        self.gaps: list[float] = []
+        self.steps = 0
+
+    def act(self, obs: np.ndarray, info: Any) -> np.ndarray:
+        action = super().act(obs, info)
+        if self.steps % self.check_every == 0:
+            self._check(torch.as_tensor(np.atleast_2d(self.last_states)),
+                        self.mpc.last_plan.clone())
+        self.steps += 1
+        return action
+
+    def _check(self, x: torch.Tensor, z_used: torch.Tensor) -> None:
+        mpc = self.mpc
+        for j in range(len(x)):
+            used = float(mpc.cost(x[j : j + 1], z_used[j : j + 1]))
+            starts = [torch.zeros_like(z_used[j : j + 1]), z_used[j : j + 1],
+                      torch.randn_like(z_used[j : j + 1]), torch.randn_like(z_used[j : j + 1])]
+            costs = []
+            for z0 in starts:
+                mpc.solve(x[j : j + 1], z0, self.check_iterations)
+                costs.append(mpc.last_cost)
+            best = min(costs)
+            self.gaps.append((used - best) / max(abs(best), 1e-12))
 
 
 def main() -> None:
@@ -44,50 +79,21 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
 
-    envs = [gym.make(IDS[args.reference], init_errors=tuple(args.init_errors))
-            for _ in range(args.episodes)]
-    model = model_for_env(envs[0])
+    env_id = IDS[args.reference]
+    model = model_for_env(gym.make(env_id))
     cfg = MPCConfig(iterations=args.iterations)
-    mpc = MPC(model, cfg)
-    states, returns, actions = [], np.zeros(args.episodes), [[] for _ in envs]
-    for i, env in enumerate(envs):
-        obs, info = env.reset(seed=args.seed + i)
-        states.append(model.state_from_env(obs, info))
-    states = np.array(states)
-    max_drho = max(abs(float(model.constraint(torch.as_tensor(states)).max()) + 0.1), 0.0)
-    alive = np.ones(args.episodes, dtype=bool)
-    gaps, t0, step = [], time.perf_counter(), 0
-    while alive.any():
-        z_used = mpc.plan(states).clone()
-        a = mpc.bound * np.tanh(z_used[:, 0].numpy())
-        if step % args.check_every == 0:
-            x = torch.as_tensor(states)
-            used = [float(mpc.cost(x[j : j + 1], z_used[j : j + 1])) for j in range(len(x))]
-            best = []
-            for j in range(len(x)):
-                starts = [torch.zeros_like(z_used[j : j + 1]), z_used[j : j + 1],
-                          torch.randn_like(z_used[j : j + 1]), torch.randn_like(z_used[j : j + 1])]
-                costs = []
-                for z0 in starts:
-                    mpc.solve(x[j : j + 1], z0, args.check_iterations)
-                    costs.append(mpc.last_cost)
-                best.append(min(costs))
-            gaps += [(u - b) / max(abs(b), 1e-12) for u, b in zip(used, best, strict=True)]
-        new_states = []
-        for i, env in enumerate(envs):
-            if not alive[i]:
-                new_states.append(states[i])
-                continue
-            obs, r, term, trunc, info = env.step(np.array([a[i]], dtype=np.float32))
-            returns[i] += r
-            actions[i].append(a[i])
-            max_drho = max(max_drho, abs(float(obs[0])))
-            new_states.append(model.state_from_env(obs, info))
-            if term or trunc:
-                alive[i] = False
-        states = np.array(new_states)
-        step += 1
-    flucts = [float(fluctuation_ratio(np.array(acts)[:, None])) for acts in actions]
+    controller = CheckedMPC(model, cfg, args.check_every, args.check_iterations)
+    max_drho = [0.0]
+
+    def track(step: Step) -> None:  # the largest |delta_rho| of every state visited
+        max_drho[0] = max(max_drho[0], abs(float(step.obs[0])))
+
+    t0 = time.perf_counter()
+    result = evaluate_policy(controller, env_id, episodes=args.episodes, seed=args.seed,
+                             make_kwargs={"init_errors": tuple(args.init_errors)},
+                             lockstep=True, on_step=track)
+    returns, flucts, gaps, max_drho = (np.asarray(result.returns), result.fluctuations,
+                                       controller.gaps, max_drho[0])
     elapsed = time.perf_counter() - t0
     ok = max_drho < 0.1
     print(f"MPC horizon {cfg.horizon}, {cfg.iterations} L-BFGS iterations per step, "

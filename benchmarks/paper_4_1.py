@@ -3,7 +3,7 @@
 The grid runs through the sweep runner (``benchmarks/sweeps/paper_4_1.toml``: trained with the
 paper's U(-0.2, 0.2); ``paper_4_1_clean.toml``: without training noise); this script reads the
 finished or partial sweep directories and prints, per training noise, one table: rows = (noise
-level, actor), our IQM [95 % CI] and mean ± std over seeds (``agents.stats``, as
+level, actor), our IQM [95 % CI] and mean ± std over seeds (``agents.analysis.stats``, as
 ``agents.report``) beside the paper's mean ± std (tables 19 and 20; table 17 is the 0.2 row),
 with the LQR row: the discounted LQR gain of ``benchmarks/infadp_lqr.py`` evaluated with the
 sweep's own evaluation protocol (episodes, seeds, start distribution, noise levels), cached in
@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from paper_tables import (
+from agents.analysis.paper_tables import (
     FOOTNOTE,
     Reference,
     Sweep,
@@ -73,9 +73,8 @@ def lqr_reference(sweep: Sweep, train_noise: Any = 0.0, env: str = ENV) -> Refer
     the protocol (``train``: the group's training noise); the cache is reused while the
     protocol is unchanged.
     """
-    from infadp_lqr import lqr_gain
-
-    from agents.evaluate import evaluate_policy, resolve_eval_noise
+    from agents.algorithms.lqr import LQR
+    from agents.runs.evaluate import evaluate_policy, resolve_eval_noise
 
     protocol = sweep.protocol[env]
     path = reference_path(sweep.path, "lqr", env)
@@ -84,18 +83,14 @@ def lqr_reference(sweep: Sweep, train_noise: Any = 0.0, env: str = ENV) -> Refer
             cached.get("train_noise") == train_noise:
         return Reference("LQR", cached["results"])
     args = protocol_args(protocol)
-    gain = lqr_gain()
-
-    def policy(obs: Any) -> Any:
-        return -(gain @ obs.astype("float64"))
-
+    lqr = LQR()
     results = {}
-    for level in args.obs_noise or ["train"]:
+    for level in args.obs_noise:
         label, noise = resolve_eval_noise(level, {"obs_noise": train_noise})
         results[label] = evaluate_policy(
-            policy, env, episodes=args.episodes, obs_noise=noise, seed=args.seed,
+            lqr, env, episodes=args.episodes, obs_noise=noise, seed=args.seed,
             make_kwargs=args.env_kwargs, score_all_steps=args.score_all_steps).to_dict()
-    write_reference(path, {"controller": "lqr", "gain": gain.ravel().tolist(), "env": env,
+    write_reference(path, {"controller": "lqr", "gain": lqr.gain.ravel().tolist(), "env": env,
                            "protocol": protocol, "train_noise": train_noise,
                            "results": results})
     return Reference("LQR", results)

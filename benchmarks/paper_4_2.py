@@ -8,14 +8,16 @@ is specific to the paper::
     python benchmarks/paper_4_2.py mpc runs/sweeps/paper_4_2      # the MPC row (resumable)
     python benchmarks/paper_4_2.py table runs/sweeps/paper_4_2    # the tables (Markdown)
 
-``mpc`` evaluates MPC (horizon 10, ``agents.mpc``) from the true state, noise-free (the paper's
+``mpc`` evaluates MPC (horizon 10, ``agents.algorithms.mpc``) from the true state, noise-free (the
+paper's
 MPC had no observation noise), with the sweep's evaluation protocol (episodes, seeds, start
 distribution), one episode at a time into ``SWEEP_DIR/references/mpc__<env>.json``
 (per-episode ``returns``, ``fluctuations``, ``lengths`` and ``reference``, as
 ``benchmarks/mpc_vehicle.py --json`` writes them): a rerun continues after the last finished
 episode. Before the sweep has started (no ``SWEEP_DIR/sweep.json``), ``--spec`` gives the
 protocol. ``table`` prints one table per task: rows = (noise level, actor), our IQM [95 % CI]
-and mean ± std over seeds (``agents.stats``, as ``agents.report``) beside the paper's mean ±
+and mean ± std over seeds (``agents.analysis.stats``, as ``agents.report``) beside the paper's mean
+±
 std, and the MPC row when it exists (partial: with the episodes done so far). Scores per run:
 means over its evaluation episodes of the episode return (sum of the rewards of one 200-step
 episode) and of the fluctuation ratio (eq. 3, rad).
@@ -31,8 +33,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from paper_tables import (
+from agents.analysis.paper_tables import (
     FOOTNOTE,
     Reference,
     describe,
@@ -108,33 +109,27 @@ def evaluate_mpc(env_id: str, *, episodes: int, seed: int,
     ``reset(seed=seed + i)`` and the warm start is reset per episode, so episodes are
     independent); ``on_episode(result)`` is called after each new one.
     """
-    from agents.envs import make_env
-    from agents.evaluate import EvalResult
-    from agents.mpc import MPC, MPCConfig
+    from agents.algorithms.envs import make_env
+    from agents.algorithms.mpc import MPCConfig, MPCController
+    from agents.runs.evaluate import EvalResult, evaluate_policy
     from smoothgym.dynamics.models import model_for_env
 
-    env = make_env(env_id, make_kwargs=env_kwargs)
-    model = model_for_env(env)
-    mpc = MPC(model, config or MPCConfig())
     result = result if result is not None else EvalResult()
-    try:
-        for i in range(len(result.returns), episodes):
-            obs, info = env.reset(seed=seed + i)
-            mpc.reset()
-            total, length = 0.0, 0
-            while True:
-                a = mpc.act(model.state_from_env(obs, info)).astype(np.float32)
-                obs, r, term, trunc, info = env.step(a)
-                total, length = total + float(r), length + 1
-                if term or trunc:
-                    break
-            result.returns.append(total)
-            result.lengths.append(length)
-            result.fluctuations.append(float(info["smoothness"]["fluctuation"]))
-            if on_episode is not None:
-                on_episode(result)
-    finally:
-        env.close()
+    done = len(result.returns)
+    if done >= episodes:
+        return result
+    controller = MPCController(model_for_env(make_env(env_id, make_kwargs=env_kwargs)),
+                               config or MPCConfig())
+
+    def add(new: EvalResult) -> None:
+        result.returns.append(new.returns[-1])
+        result.fluctuations.append(new.fluctuations[-1])
+        result.lengths.append(new.lengths[-1])
+        if on_episode is not None:
+            on_episode(result)
+
+    evaluate_policy(controller, env_id, episodes=episodes - done, seed=seed + done,
+                    make_kwargs=env_kwargs, on_episode=add)
     return result
 
 
@@ -148,7 +143,7 @@ def mpc_protocol(protocol: dict[str, Any]) -> tuple[int, dict[str, Any]]:
 def _cached_mpc(path: Path, identity: dict[str, Any], config: dict[str, Any] | None) -> Any:
     """The episodes already in ``path`` for this identity and MPC config (any config if None),
     as an EvalResult, or None."""
-    from agents.evaluate import EvalResult
+    from agents.runs.evaluate import EvalResult
 
     cached = read_reference(path)
     if cached is None or cached.get("protocol") != identity or \
@@ -161,7 +156,7 @@ def _cached_mpc(path: Path, identity: dict[str, Any], config: dict[str, Any] | N
 def run_mpc(sweep_dir: Path, protocols: dict[str, dict[str, Any]], envs: list[str],
             config: Any = None, echo: Callable[[str], None] = print) -> None:
     """Evaluate MPC on ``envs`` into ``SWEEP_DIR/references/``, resuming finished episodes."""
-    from agents.mpc import MPCConfig
+    from agents.algorithms.mpc import MPCConfig
 
     for env in envs:
         _run_mpc_env(sweep_dir, env, protocols[env], config or MPCConfig(), echo)
@@ -169,7 +164,7 @@ def run_mpc(sweep_dir: Path, protocols: dict[str, dict[str, Any]], envs: list[st
 
 def _run_mpc_env(sweep_dir: Path, env: str, protocol: dict[str, Any], config: Any,
                  echo: Callable[[str], None]) -> None:
-    from agents.evaluate import EvalResult
+    from agents.runs.evaluate import EvalResult
 
     episodes, identity = mpc_protocol(protocol)
     path = reference_path(sweep_dir, "mpc", env)
@@ -200,7 +195,7 @@ def _run_mpc_env(sweep_dir: Path, env: str, protocol: dict[str, Any], config: An
 def mpc_reference(sweep_dir: Path, env: str, protocol: dict[str, Any]) -> Reference | None:
     """The MPC row under the sweep's protocol: its first ``episodes`` episodes, or those done
     so far (None before the first)."""
-    from agents.evaluate import EvalResult
+    from agents.runs.evaluate import EvalResult
 
     episodes, identity = mpc_protocol(protocol)
     path = reference_path(sweep_dir, "mpc", env)

@@ -36,10 +36,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from agents import TD3, TD3Config, make_env
 
-from agents import TD3, TD3Config, make_env  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 WARMUP = 1000
 
@@ -74,7 +73,7 @@ def cleanrl_runner(env_id: str, steps: int, seed: int) -> tuple[float, float]:
     """CleanRL's TD3 update (td3_continuous_action.py), trained 50 steps / 50 updates."""
     from torch import nn
 
-    from agents.envs import normalised_actions
+    from agents.algorithms.envs import normalised_actions
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)

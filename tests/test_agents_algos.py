@@ -14,13 +14,15 @@ import numpy as np
 import pytest
 import torch
 
-from agents.checkpoint import CHECKPOINT_FORMAT, load_file
-from agents.envs import make_env
-from agents.evaluate import load_policy
+from agents.algorithms.envs import make_env
+from agents.algorithms.infadp import INFADP, INFADPConfig
+from agents.algorithms.spil import SPIL, SPILConfig
 from agents.evaluate import main as evaluate_main
-from agents.infadp import INFADP, INFADPConfig
-from agents.spil import SPIL, SPILConfig
-from agents.train import ALGO_FIELDS, RunConfig, build_parser
+from agents.runs.checkpoint import CHECKPOINT_FORMAT, load_file
+from agents.runs.config import RunConfig
+from agents.runs.evaluate import load_policy
+from agents.runs.options import algo_fields
+from agents.train import build_parser
 from agents.train import main as train_main
 
 DI, VEHICLE = "SmoothGym/DoubleIntegrator-v0", "SmoothGym/VehicleSine-v0"
@@ -64,9 +66,9 @@ def test_model_based_run_trains_and_evaluates(algo: str, env: str, actor: str, a
     assert (config["algo"], config["env"], config["actor"]) == (algo, env, actor)
     # the env-unit LipsNets get the paper's per-env options (tables 9 and 10)
     assert (config["actor_options"]["k_init"], config["actor_options"]["penalty"]) == preset
-    assert config["td3"]["batch_size"] == 16 and config["td3"]["critic_hidden_sizes"] == [8]
+    assert config[algo]["batch_size"] == 16 and config[algo]["critic_hidden_sizes"] == [8]
     run = RunConfig.from_dict(config)  # config.json reads back, with the algorithm's config
-    assert type(run.td3) is (INFADPConfig if algo == "infadp" else SPILConfig)
+    assert type(run.algo_config) is (INFADPConfig if algo == "infadp" else SPILConfig)
     assert run.to_dict() == config
     assert (out / "progress.csv").read_text().startswith("step,")
     ckpt = load_file(out / "checkpoint.pt", CHECKPOINT_FORMAT)
@@ -77,7 +79,7 @@ def test_model_based_run_trains_and_evaluates(algo: str, env: str, actor: str, a
     assert "fluctuation" in capsys.readouterr().out
     # what evaluate loads acts as the trained agent does, in the env's units and bounds
     policy, _ = load_policy(out)
-    agent = agent_cls(make_env(env), actor, config["actor_options"], run.td3, seed=0)
+    agent = agent_cls(make_env(env), actor, config["actor_options"], run.algo_config, seed=0)
     agent.load_state_dict(ckpt["agent"])
     obs = np.random.default_rng(0).uniform(-1, 1, (20, agent.obs_dim)).astype(np.float32)
     for o in obs:
@@ -147,7 +149,7 @@ def test_bool_flag_reaches_the_config(tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert train_main(algo_args("infadp", DI, "mlp", out, 80, "--eval-episodes", "0",
                                 "--alternate-updates")) == 0
-    assert json.loads((out / "config.json").read_text())["td3"]["alternate_updates"] is True
+    assert json.loads((out / "config.json").read_text())["infadp"]["alternate_updates"] is True
 
 
 def test_every_config_field_is_one_flag_with_its_defaults() -> None:
@@ -157,7 +159,7 @@ def test_every_config_field_is_one_flag_with_its_defaults() -> None:
         d = cls()
         for name in (f.name for f in fields(cls)):
             assert name in by_dest, name
-            assert ALGO_FIELDS[name][algo] == getattr(d, name)
+            assert algo_fields()[name][algo] == getattr(d, name)
     assert by_dest["rollout_obs"].choices == ("stored", "clean")
     helps = {a.dest: a.help for a in parser._actions}
     assert "env's action units for infadp and spil" in helps["exploration_noise"]

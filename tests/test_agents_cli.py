@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 import torch
 
-from agents.actors import make_actor
-from agents.checkpoint import CHECKPOINT_FORMAT, load_file
+from agents.algorithms.actors import make_actor
 from agents.evaluate import main as evaluate_main
-from agents.train import CSV_COLUMNS
+from agents.runs.checkpoint import CHECKPOINT_FORMAT, load_file
+from agents.runs.logger import CSV_COLUMNS
 from agents.train import main as train_main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -388,7 +388,7 @@ def test_bad_eval_seed_on_resume_keeps_the_config(trained_run: Path, tmp_path: P
 def test_evaluate_checks_arguments_and_output_first(
         trained_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
-    import agents.evaluate as ev
+    import agents.runs.evaluate as ev
 
     calls: list[int] = []
     real = ev.evaluate_policy
@@ -408,7 +408,7 @@ def test_evaluate_checks_arguments_and_output_first(
 def test_results_are_kept_when_the_json_cannot_be_written(
         trained_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
-    import agents.evaluate as ev
+    import agents.runs.files as ev
 
     target = tmp_path / "e.json"
     real = ev.atomic_json_save

@@ -20,11 +20,11 @@ from gymnasium import spaces
 from torch import nn
 
 from agents import TD3, TD3Config
-from agents.checkpoint import CHECKPOINT_FORMAT, load_file
-from agents.envs import make_env
-from agents.evaluate import load_policy
+from agents.algorithms.envs import make_env
 from agents.evaluate import main as evaluate_main
 from agents.methods import SmoothingMethod, UpdateContext, make_methods, register_method
+from agents.runs.checkpoint import CHECKPOINT_FORMAT, load_file
+from agents.runs.evaluate import load_policy
 from agents.train import main as train_main
 
 SMALL = dict(random_steps=20, learning_starts=20, batch_size=8, train_freq=10,
@@ -272,7 +272,7 @@ def test_methods_are_recorded_and_rebuilt_for_evaluation(tmp_path: Path) -> None
 
 
 def test_evaluation_envs_get_wrap_env_training_false(tmp_path: Path) -> None:
-    from agents.evaluate import evaluate_policy
+    from agents.runs.evaluate import evaluate_policy
 
     seen: list[bool] = []
 

@@ -13,10 +13,12 @@ import pytest
 import torch
 
 from agents import TD3, TD3Config
-from agents.checkpoint import CHECKPOINT_FORMAT, POLICY_FORMAT, load_file
-from agents.evaluate import load_policy
+from agents.algorithms import ALGORITHMS
 from agents.evaluate import main as evaluate_main
-from agents.train import ALGORITHMS, RunConfig, build_parser
+from agents.runs.checkpoint import CHECKPOINT_FORMAT, POLICY_FORMAT, load_file
+from agents.runs.config import RunConfig
+from agents.runs.evaluate import load_policy
+from agents.train import build_parser
 from agents.train import main as train_main
 
 ENV = "SmoothGym/DoubleIntegrator-v0"
@@ -36,7 +38,7 @@ def test_every_config_field_is_a_flag_and_round_trips() -> None:
         assert flag in flags
     for action in parser._actions:
         assert action.help, action.option_strings  # every flag says what it does
-    run = RunConfig(env=ENV, seed=3, obs_noise=[0.1, 0.2], td3=TD3Config(gamma=0.9))
+    run = RunConfig(env=ENV, seed=3, obs_noise=[0.1, 0.2], algo_config=TD3Config(gamma=0.9))
     again = RunConfig.from_dict(json.loads(json.dumps(run.to_dict())))
     assert again == run
     with pytest.raises(ValueError, match="wrong_key"):
@@ -97,7 +99,7 @@ def test_config_json_records_provenance(tmp_path: Path) -> None:
 
 
 def test_device_choice() -> None:
-    from agents.td3 import resolve_device
+    from agents.algorithms.td3 import resolve_device
 
     assert resolve_device("cpu") == torch.device("cpu")
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
@@ -153,7 +155,7 @@ def test_custom_actor_needs_its_module(tmp_path: Path, capsys: pytest.CaptureFix
                                        monkeypatch: pytest.MonkeyPatch) -> None:
     import sys
 
-    from agents import actors
+    from agents.algorithms import actors
 
     module = tmp_path / "wide_actor_mod.py"
     module.write_text(
@@ -180,7 +182,7 @@ def test_custom_actor_needs_its_module(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_the_setup_fluctuation_window_is_applied_and_said(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from agents.envs import describe_scoring, scoring_window
+    from agents.algorithms.envs import describe_scoring, scoring_window
 
     assert scoring_window("SmoothGym/CartpoleSwingup-v0") == 500
     assert scoring_window("SmoothGym/ReacherEasy-v0") == 500
@@ -198,7 +200,7 @@ def test_the_setup_fluctuation_window_is_applied_and_said(
 
 
 def test_make_env_passes_the_window_to_the_recorder() -> None:
-    from agents.envs import record_smoothness
+    from agents.algorithms.envs import record_smoothness
 
     assert record_smoothness(gym.make("Pendulum-v1"), window=3).window == 3
     assert record_smoothness(gym.make("Pendulum-v1")).window is None

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from torch import nn
 
 from agents import TD3, ReplayBuffer, TD3Config, TwinCritic, make_actor, register_actor, td_target
-from agents.actors import actor_names, resolve_actor_options
-from agents.envs import make_env
+from agents.algorithms.actors import actor_names, resolve_actor_options
+from agents.algorithms.envs import make_env
 
 SMALL = dict(random_steps=20, learning_starts=20, batch_size=8, train_freq=10,
              gradient_steps=10, buffer_size=500, critic_hidden_sizes=(8, 8))
@@ -352,7 +352,7 @@ class EzCountEnv(CountEnv, gym.utils.EzPickle):
 
 
 def test_env_state_is_pickled_unless_ezpickle() -> None:
-    from agents.td3 import pickle_env
+    from agents.algorithms.td3 import pickle_env
 
     agent = TD3(TimeLimit(CountEnv(), 50), config=TD3Config(**SMALL))
     agent.collect(7)
@@ -385,7 +385,7 @@ def test_load_state_dict_rejects_a_different_setup() -> None:
 
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path) -> None:
-    from agents.checkpoint import atomic_write
+    from agents.runs.checkpoint import atomic_write
 
     target = tmp_path / "file.bin"
     atomic_write(target, lambda f: f.write(b"old"))

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents import checkpoint as ck
-from agents.checkpoint import (
+from agents.runs import checkpoint as ck
+from agents.runs.checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
     POLICY_FORMAT,

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import agents.evaluate as evaluate
+import agents.runs.evaluate as evaluate
 from agents.evaluate import main as evaluate_main
 from agents.train import main as train_main
 

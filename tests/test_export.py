@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.export import RELATIVE_TOLERANCE, check_observations, python_actions
 from agents.export import main as export_main
+from agents.runs.export import RELATIVE_TOLERANCE, check_observations, python_actions
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = "SmoothGym/DoubleIntegrator-v0"

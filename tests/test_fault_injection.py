@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, load_file
+from agents.runs.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, load_file
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = "SmoothGym/DoubleIntegrator-v0"
@@ -41,7 +41,7 @@ SEED = int(os.environ.get("FAULT_INJECTION_SEED", "20261216"))
 CHILD = r"""
 import json, os, signal, sys
 plan = json.loads(sys.argv[1])
-import agents.checkpoint as ck
+import agents.runs.checkpoint as ck
 
 state = {"saves": 0, "calls": 0, "armed": False}
 

@@ -13,9 +13,9 @@ import pytest
 import torch
 from torch import nn
 
-from agents.envs import make_env
-from agents.infadp import INFADP, INFADPConfig
-from agents.model_based import EnvUnitLipsNet, original_init_
+from agents.algorithms.envs import make_env
+from agents.algorithms.infadp import INFADP, INFADPConfig
+from agents.algorithms.model_based import EnvUnitLipsNet, original_init_
 
 DI = "SmoothGym/DoubleIntegrator-v0"
 
@@ -192,7 +192,7 @@ def test_original_initialisation_and_softplus_k() -> None:
     original_init_(seq)
     assert seq[0].weight.std().item() == pytest.approx(math.sqrt(2 / 256), rel=0.05)
     assert seq[2].weight.std().item() == pytest.approx(math.sqrt(2 / 512), rel=0.05)
-    from agents.actors import make_actor
+    from agents.algorithms.actors import make_actor
 
     g = make_actor("lipsnet-g-env", 2, 1, {"k_init": 1.0, "k_init_softplus": True})
     k0 = g.lipschitz(torch.zeros(1, 2)).detach().item()
@@ -259,7 +259,7 @@ def test_bad_arguments_raise() -> None:
     with pytest.raises(ValueError, match="unknown INFADPConfig field"):
         INFADPConfig.from_dict({"batch": 3})
     with pytest.raises(TypeError, match="INFADPConfig"):
-        from agents.spil import SPILConfig
+        from agents.algorithms.spil import SPILConfig
 
         INFADP(make_env(DI), config=SPILConfig())
     with pytest.raises(ValueError, match="no differentiable model"):
@@ -384,7 +384,7 @@ def test_linear_schedule_resume_equals_uninterrupted_run() -> None:
 
 
 def test_schedule_flags_and_checkpoints_without_them(tmp_path: Path) -> None:
-    from agents.checkpoint import load_checkpoint
+    from agents.runs.checkpoint import load_checkpoint
     from agents.train import main as train_main
 
     out = tmp_path / "run"
@@ -394,8 +394,8 @@ def test_schedule_flags_and_checkpoints_without_them(tmp_path: Path) -> None:
     assert train_main([*common, "--algo", "infadp", "--lr-schedule", "linear",
                        "--lr-final-fraction", "0.05", "--out", str(out)]) == 0
     ckpt, _ = load_checkpoint(out)
-    assert ckpt["run"]["td3"]["lr_schedule"] == "linear"
-    assert ckpt["run"]["td3"]["lr_final_fraction"] == 0.05
+    assert ckpt["run"]["infadp"]["lr_schedule"] == "linear"
+    assert ckpt["run"]["infadp"]["lr_final_fraction"] == 0.05
     cfg = INFADPConfig()
     got = [g["lr"] for g in ckpt["agent"]["actor_opt"]["param_groups"]] + \
         [g["lr"] for g in ckpt["agent"]["critic_opt"]["param_groups"]]

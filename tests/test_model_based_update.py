@@ -13,10 +13,10 @@ from typing import Any
 import pytest
 import torch
 
-from agents.envs import make_env
-from agents.infadp import INFADP, INFADPConfig
-from agents.model_based import ModelBasedAgent
-from agents.spil import SPIL, SPILConfig
+from agents.algorithms.envs import make_env
+from agents.algorithms.infadp import INFADP, INFADPConfig
+from agents.algorithms.model_based import ModelBasedAgent
+from agents.algorithms.spil import SPIL, SPILConfig
 
 SMALL = dict(buffer_size=500, learning_starts=16, batch_size=8, prediction_steps=3,
              critic_hidden_sizes=(8, 8))

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import smoothgym  # noqa: F401
-from agents.mpc import MPC, MPCConfig
+from agents.algorithms.mpc import MPC, MPCConfig
 from smoothgym.dynamics.models import DoubleIntegratorModel, VehicleTrackingModel
 
 

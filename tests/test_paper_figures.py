@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 import torch
 
-from agents import stats
-from agents.actors import make_actor
-from agents.envs import make_env
-from agents.evaluate import ActorPolicy, load_policy
-from agents.report import load_sweep
+import agents.analysis.paper_figures as pf
+from agents.algorithms.actors import make_actor
+from agents.algorithms.envs import make_env
+from agents.analysis import stats
+from agents.analysis.report import load_sweep
+from agents.runs.evaluate import ActorPolicy, load_policy
 from agents.train import main as train_main
 from smoothgym.dynamics.vehicle import PARAMS, reference_y
 
@@ -35,7 +36,7 @@ def _load_script():
     return module
 
 
-pf = _load_script()
+cli = _load_script()
 
 
 def _train(out: Path, env: str, algo: str, actor: str, steps: int = 200) -> Path:
@@ -136,7 +137,7 @@ def test_fig2_cli_writes_the_figure_and_is_seeded(di_runs, tmp_path: Path) -> No
             "--rollouts", "3", "--steps", "25", "--grid", "6"]
     arrays = []
     for name in ("a", "b"):
-        assert pf.main([*base, "--seed", "7", "--out", str(tmp_path / name)]) == 0
+        assert cli.main([*base, "--seed", "7", "--out", str(tmp_path / name)]) == 0
         _png(tmp_path / name / "fig2_double_integrator.png")
         arrays.append(dict(np.load(tmp_path / name / "fig2_double_integrator.npz")))
     a, b = arrays
@@ -159,7 +160,7 @@ def test_fig2_rejects_bad_runs_before_any_rollout(di_runs, sine_run, tmp_path: P
               "does not exist")]
     for argv, message in cases:
         with pytest.raises(SystemExit) as exc:
-            pf.main(["fig2", *argv, "--out", str(tmp_path / "out")])
+            cli.main(["fig2", *argv, "--out", str(tmp_path / "out")])
         assert exc.value.code == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "out" / "fig2_double_integrator.png").exists()
@@ -242,7 +243,7 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     sweep = make_sweep(tmp_path / "sweep")
     mpc = mpc_file(tmp_path / "sine__mpc.json", "sine", [-0.0595], [0.0027])
     out = tmp_path / "figs"
-    assert pf.main(["fig14", str(sweep), "--mpc", str(mpc), "--resamples", "200",
+    assert cli.main(["fig14", str(sweep), "--mpc", str(mpc), "--resamples", "200",
                     "--out", str(out)]) == 0
     _png(out / "fig14_VehicleSine-v0.png")
     d = np.load(out / "fig14_VehicleSine-v0.npz")
@@ -250,18 +251,18 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     values = [SCORES[("lipsnet-l", s)]["0.01"][1] for s in range(6)]
     assert d["fluctuation__lipsnet-l__iqm"][-1] == pytest.approx(stats.iqm(values))
     # --rows: only these rows, in this order
-    assert pf.main(["fig14", str(sweep), "--rows", "lipsnet-l", "--resamples", "200",
+    assert cli.main(["fig14", str(sweep), "--rows", "lipsnet-l", "--resamples", "200",
                     "--out", str(tmp_path / "one")]) == 0
     one = np.load(tmp_path / "one" / "fig14_VehicleSine-v0.npz")
     assert {k.split("__")[1] for k in one.files} == {"lipsnet-l"}
     with pytest.raises(SystemExit):
-        pf.main(["fig14", str(sweep), "--rows", "nope", "--out", str(out)])
+        cli.main(["fig14", str(sweep), "--rows", "nope", "--out", str(out)])
     assert "--rows ['nope']: not rows of the sweep" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
-        pf.main(["fig14", str(tmp_path / "no-sweep"), "--out", str(out)])
+        cli.main(["fig14", str(tmp_path / "no-sweep"), "--out", str(out)])
     assert exc.value.code == 2 and "holds no sweep" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        pf.main(["fig14", str(sweep), "--levels", "0.3", "--out", str(out)])
+        cli.main(["fig14", str(sweep), "--levels", "0.3", "--out", str(out)])
     assert "no env evaluated at the levels" in capsys.readouterr().err
 
 
@@ -273,7 +274,7 @@ def test_fig14_reads_the_mpc_references_of_the_sweep(tmp_path: Path) -> None:
     assert SINE in data.envs
     assert mpc == {SINE: pytest.approx({"return": -0.06, "fluctuation": 0.003})}
     if importlib.util.find_spec("matplotlib") is not None:
-        assert pf.main(["fig14", str(sweep), "--resamples", "200", "--out",
+        assert cli.main(["fig14", str(sweep), "--resamples", "200", "--out",
                         str(tmp_path / "figs")]) == 0
         d = np.load(tmp_path / "figs" / "fig14_VehicleSine-v0.npz")
         assert float(d["return__mpc"]) == pytest.approx(-0.06)
@@ -316,7 +317,7 @@ def test_trajectory_cli_with_mpc_is_seeded(sine_run, tmp_path: Path,
             "--steps", "4", "--env", SINE]
     arrays = []
     for name in ("a", "b"):
-        assert pf.main([*argv, "--out", str(tmp_path / name)]) == 0
+        assert cli.main([*argv, "--out", str(tmp_path / name)]) == 0
         _png(tmp_path / name / "trajectory_VehicleSine-v0.png")
         arrays.append(dict(np.load(tmp_path / name / "trajectory_VehicleSine-v0.npz")))
     a, b = arrays
@@ -326,10 +327,10 @@ def test_trajectory_cli_with_mpc_is_seeded(sine_run, tmp_path: Path,
     assert a["MPC__t"][0] == a["mlp__t"][0]  # the same start for every controller
     assert a["MPC__y"][0] == a["mlp__y"][0]
     with pytest.raises(SystemExit) as exc:
-        pf.main(["trajectory", "--out", str(tmp_path / "c")])
+        cli.main(["trajectory", "--out", str(tmp_path / "c")])
     assert exc.value.code == 2 and "--run or --mpc" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        pf.main(["trajectory", "--run", str(sine_run), "--env",
+        cli.main(["trajectory", "--run", str(sine_run), "--env",
                  "SmoothGym/VehicleDoubleLine-v0", "--out", str(tmp_path / "c")])
     assert "trained on" in capsys.readouterr().err
 
@@ -340,6 +341,6 @@ def test_trajectory_labels_name_sweep_points_by_their_row(tmp_path: Path) -> Non
         d.mkdir()
     (point / "point.json").write_text(json.dumps({"label": "lipsnet-g-env unclipped"}))
     run = {"actor": "lipsnet-g-env"}
-    assert pf._labels([(point, run), (plain, run)]) == ["lipsnet-g-env unclipped",
+    assert cli._labels([(point, run), (plain, run)]) == ["lipsnet-g-env unclipped",
                                                         "lipsnet-g-env"]
-    assert pf._labels([(plain, run), (twin, run)]) == ["lipsnet-g-env (q)", "lipsnet-g-env (r)"]
+    assert cli._labels([(plain, run), (twin, run)]) == ["lipsnet-g-env (q)", "lipsnet-g-env (r)"]

@@ -1,6 +1,6 @@
 """The paper's section 4.1 / 4.2 grids through agents.sweep: the specs resolve to tables 9 and
 10, [eval] env_kwargs reach agents.evaluate, a tiny INFADP sweep runs end to end, and the
-paper-format tables equal agents.stats on the same scores."""
+paper-format tables equal agents.analysis.stats on the same scores."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import tomllib
 
-from agents import stats, sweep
-from agents.evaluate import evaluate_policy, load_policy
-from agents.report import load_sweep
-from agents.train import resolve_run_config
+from agents import sweep
+from agents.analysis import stats
+from agents.analysis.report import load_sweep
+from agents.runs.evaluate import evaluate_policy, load_policy
 
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "benchmarks" / "sweeps"
@@ -24,8 +24,7 @@ DI = "SmoothGym/DoubleIntegrator-v0"
 
 def resolved(point: sweep.Point) -> Any:
     """The RunConfig agents.train would record in the point's config.json."""
-    flags = sweep.TrainFlags()
-    return resolve_run_config(flags.parse(flags.point_argv(point.options)))
+    return sweep.spec.run_config(point.options)
 
 
 # -- the specs ----------------------------------------------------------------------------------
@@ -37,7 +36,7 @@ def test_paper_4_1_specs_are_table_9_with_the_presets(name: str, train_noise: fl
     assert {(p.axes["actor"], p.seed) for p in s.points} == {
         (a, seed) for a in ("mlp", "mlp-sn", "lipsnet-g-env", "lipsnet-l-env")
         for seed in range(5)} and len(s.points) == 20
-    from agents.infadp import INFADPConfig
+    from agents.algorithms.infadp import INFADPConfig
 
     table_9 = INFADPConfig()
     assert (table_9.batch_size, table_9.gamma, table_9.tau, table_9.train_freq,
@@ -45,7 +44,7 @@ def test_paper_4_1_specs_are_table_9_with_the_presets(name: str, train_noise: fl
         (64, 0.99, 0.2, 8, 1, 3e-5, 8e-5)
     for p in s.points[:4]:
         run = resolved(p)
-        assert run.algo == "infadp" and run.td3.to_dict() == table_9.to_dict()
+        assert run.algo == "infadp" and run.algo_config.to_dict() == table_9.to_dict()
         assert run.obs_noise == train_noise and run.total_steps == 200_000
         opts = run.actor_options
         if p.axes["actor"].startswith("lipsnet"):
@@ -62,7 +61,7 @@ def test_paper_4_1_specs_are_table_9_with_the_presets(name: str, train_noise: fl
 def test_paper_4_2_spec_is_table_10_with_the_presets() -> None:
     s = sweep.load_spec(SPECS / "paper_4_2.toml")
     assert len(s.points) == 2 * 3 * 3
-    from agents.spil import SPILConfig
+    from agents.algorithms.spil import SPILConfig
 
     table_10 = SPILConfig()
     assert (table_10.prediction_steps, table_10.tau, table_10.actor_lr, table_10.k_lr,
@@ -71,14 +70,13 @@ def test_paper_4_2_spec_is_table_10_with_the_presets() -> None:
     for p in s.points[:6]:
         run = resolved(p)
         # table 10, with the model applying the unclipped steering (the original's model)
-        assert run.algo == "spil" and run.td3.to_dict() == {**table_10.to_dict(),
+        assert run.algo == "spil" and run.algo_config.to_dict() == {**table_10.to_dict(),
                                                              "rollout_clip": False}
         assert run.obs_noise == 0.002
         if p.axes["actor"].startswith("lipsnet"):
             assert (run.actor_options["k_init"], run.actor_options["penalty"]) == (5.0, 1e-3)
-    task = sweep.task_of(s.points[0], Path("/sweep"), s.resources)
-    i = task["eval_argv"].index("--env-kwargs")
-    assert json.loads(task["eval_argv"][i + 1]) == {"init_errors": [0, 0, 0, 0]}
+    assert sweep.spec.eval_protocol(s.points[0].eval).env_kwargs == \
+        {"init_errors": [0, 0, 0, 0]}
 
 
 # -- [eval] env_kwargs in a spec ----------------------------------------------------------------
@@ -110,13 +108,17 @@ TINY = 'name = "tiny_infadp"\n[grid]\nactor = ["mlp", "lipsnet-l-env"]\n' + TINY
 
 
 def test_an_inline_table_is_the_flags_json() -> None:
+    from agents.runs.options import command_line
+
     s = sweep.expand(tomllib.loads(TINY))
-    argv = sweep.task_of(s.points[0], Path("/sweep"), s.resources)["eval_argv"]
-    i = argv.index("--env-kwargs")
-    assert json.loads(argv[i + 1]) == {"init_low": -0.5, "init_high": 0.5}
-    assert sweep.EvalFlags().parse(["RUN", *argv])["env_kwargs"] == {"init_low": -0.5,
-                                                                      "init_high": 0.5}
-    train = sweep.task_of(s.points[0], Path("/sweep"), s.resources)["train_argv"]
+    protocol = sweep.spec.eval_protocol(s.points[0].eval)
+    assert protocol.env_kwargs == {"init_low": -0.5, "init_high": 0.5}
+    # the same table as its JSON text (the flag's form) reads the same
+    as_text = TINY.replace("env_kwargs = { init_low = -0.5, init_high = 0.5 }",
+                           "env_kwargs = '{\"init_low\": -0.5, \"init_high\": 0.5}'")
+    assert sweep.spec.eval_protocol(sweep.expand(tomllib.loads(as_text)).points[0].eval) == \
+        protocol
+    train = command_line(sweep.spec.point_options(s.points[0].options)).split()
     for words in (["--algo", "infadp"], ["--prediction-steps", "2"],
                   ["--rollout-obs", "clean"], ["--alternate-updates"]):
         assert train[train.index(words[0]):train.index(words[0]) + len(words)] == words
@@ -156,7 +158,7 @@ def test_a_tiny_infadp_sweep_runs_end_to_end(infadp_sweep: Path) -> None:
         assert json.loads((run_dir / "status.json").read_text())["state"] == "done"
         config = json.loads((run_dir / "config.json").read_text())
         assert config["algo"] == "infadp" and config["total_steps"] == 300
-        assert {k: config["td3"][k] for k in ("prediction_steps", "rollout_obs",
+        assert {k: config["infadp"][k] for k in ("prediction_steps", "rollout_obs",
                                               "alternate_updates", "batch_size")} == \
             {"prediction_steps": 2, "rollout_obs": "clean", "alternate_updates": True,
              "batch_size": 16}
@@ -303,7 +305,7 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     _, paper_4_2 = scripts
     import importlib
 
-    from agents.mpc import MPCConfig
+    from agents.algorithms.mpc import MPCConfig
 
     env = "SmoothGym/VehicleSine-v0"
     starts = {"init_errors": [0, 0, 0, 0], "max_episode_steps": 3}  # 3-step episodes
@@ -332,7 +334,7 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     mpc = json.loads((tmp_path / "s42" / "references" / "mpc__VehicleSine-v0.json")
                      .read_text())
     # the shape of benchmarks/mpc_vehicle.py --json: paper_figures.py fig14 --mpc reads it
-    figures = importlib.import_module("paper_figures")
+    figures = importlib.import_module("agents.analysis.paper_figures")
     assert figures.load_mpc_reference(tmp_path / "s42" / "references" /
                                       "mpc__VehicleSine-v0.json") == \
         (env, {"return": np.mean(whole.returns), "fluctuation": np.mean(whole.fluctuations)})
@@ -369,7 +371,8 @@ def test_table_scripts_reject_a_directory_without_a_sweep(scripts: Any, tmp_path
 def test_infadp_lqr_summary_counts_the_bar_per_run_and_setting(
         scripts: Any, tmp_path: Path) -> None:
     """``infadp_lqr.py --summary``: first evaluation within 5 %, held or not, the final
-    ratio, and per setting the IQM of the final ratios (agents.stats on the same numbers)."""
+    ratio, and per setting the IQM of the final ratios (agents.analysis.stats on the same
+    numbers)."""
     from infadp_lqr import summarize_runs  # benchmarks/ is on the path (the scripts fixture)
 
     config = {"prediction_steps": 10, "critic_hidden_sizes": [256, 256]}
@@ -410,8 +413,8 @@ def test_infadp_lqr_evaluations_do_not_restart_the_schedule(scripts: Any) -> Non
     import torch
     from infadp_lqr import train_with_evaluations
 
-    from agents.envs import make_env
-    from agents.infadp import INFADP, INFADPConfig
+    from agents.algorithms.envs import make_env
+    from agents.algorithms.infadp import INFADP, INFADPConfig
 
     cfg = INFADPConfig(buffer_size=500, learning_starts=16, batch_size=8, prediction_steps=2,
                        critic_hidden_sizes=(8, 8), lr_schedule="linear", lr_final_fraction=0.1)

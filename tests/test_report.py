@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import report, stats
+from agents.analysis import report, stats
+from agents.report import main as report_main
 
 ENV = "SmoothGym/DoubleIntegrator-v0"
 #: (row, seed) -> {noise: (return, fluctuation)}: per-run means over episodes.
@@ -85,15 +86,15 @@ def test_numbers_match_hand_computations(tmp_path: Path) -> None:
 
 def test_markdown_csv_and_json_hold_the_same_numbers(tmp_path: Path) -> None:
     sweep_dir = make_sweep(tmp_path)
-    assert report.main([str(sweep_dir), "--resamples", "200", "--no-figures"]) == 0
+    assert report_main([str(sweep_dir), "--resamples", "200", "--no-figures"]) == 0
     md = (sweep_dir / "report" / "report.md").read_text()
     for row in ("| mlp |", "| lipsnet-l |", "| same |"):
         assert row in md
     assert "Interquartile mean over seeds" in md and "Mean ± standard deviation" in md
     assert "Probability of improvement over mlp: fluctuation" in md
     assert "| noise 0 | noise 0.1 |" in md
-    assert report.main([str(sweep_dir), "--format", "csv", "--resamples", "200"]) == 0
-    assert report.main([str(sweep_dir), "--format", "json", "--resamples", "200"]) == 0
+    assert report_main([str(sweep_dir), "--format", "csv", "--resamples", "200"]) == 0
+    assert report_main([str(sweep_dir), "--format", "json", "--resamples", "200"]) == 0
     rows = list(csv.DictReader(io.StringIO((sweep_dir / "report" / "report.csv").read_text())))
     data = json.loads((sweep_dir / "report" / "report.json").read_text())
     assert len([r for r in rows if r["table"] == "summary"]) == len(data["summaries"]) == \
@@ -146,5 +147,5 @@ def test_pareto_front() -> None:
 def test_report_of_a_directory_without_a_sweep(tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
-        report.main([str(tmp_path)])
+        report_main([str(tmp_path)])
     assert exc.value.code == 2 and "holds no sweep" in capsys.readouterr().err

@@ -14,9 +14,10 @@ import pytest
 import torch
 from torch import nn
 
-from agents.envs import make_env
-from agents.spil import SPIL, SeparatedPIMultiplier, SPILConfig, smooth_indicator
-from agents.train import RunConfig, make_agent
+from agents.algorithms.envs import make_env
+from agents.algorithms.spil import SPIL, SeparatedPIMultiplier, SPILConfig, smooth_indicator
+from agents.runs.config import RunConfig
+from agents.runs.lifecycle import make_agent
 from agents.train import main as train_main
 from smoothgym.dynamics import vehicle as veh
 
@@ -211,7 +212,7 @@ def test_training_scalars_reach_progress_csv_and_tensorboard(tmp_path: Path) -> 
 
     with (out / "progress.csv").open() as f:
         rows = list(csv.DictReader(f))
-    cfg = run.td3
+    cfg = run.algo_config
 
     def at_row(row: dict[str, str]) -> dict[str, float]:
         """The state after the iteration in which the row's episode ended."""

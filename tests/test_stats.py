@@ -1,4 +1,5 @@
-"""agents.stats against hand computations and properties (Agarwal et al. 2021 definitions)."""
+"""agents.analysis.stats against hand computations and properties (Agarwal et al. 2021 "
+"definitions)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents import stats
+from agents.analysis import stats
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 samples = st.lists(finite, min_size=1, max_size=12)

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 import pytest
 
 from agents import sweep
-from agents.report import load_sweep
+from agents.analysis.report import load_sweep
 from agents.report import main as report_main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -66,39 +66,47 @@ def test_grid_expands_to_readable_hashed_points() -> None:
     assert {q.key for q in expand(reordered).points} == {q.key for q in s.points}
 
 
-def test_keys_map_to_flags_generically(tmp_path: Path) -> None:
-    s = expand(SPEC.replace("[train]", "[train]\ntensorboard = false\nexploration_noise = 0.2"))
-    task = sweep.task_of(s.points[0], tmp_path, s.resources)
-    argv = task["train_argv"]
-    for words in (["--random-steps", "100"], ["--actor-hidden", "16", "16"],
-                  ["--exploration-noise", "0.2"], ["--actor", "mlp"], ["--seed", "0"]):
-        i = argv.index(words[0])
-        assert argv[i:i + len(words)] == words
-    assert "--no-tensorboard" in argv and "--no-progress" in argv
-    assert argv[argv.index("--eval-episodes") + 1] == "0"  # the sweep evaluates itself
-    assert task["eval_argv"] == ["--episodes", "2", "--obs-noise", "0", "0.1"]
+def test_keys_are_run_options(tmp_path: Path) -> None:
+    """A point's [train] keys are agents.train's flags: they resolve to the run configuration
+    the same flags give on the command line, and the sweep adds only what it owns."""
+    from agents.runs.options import canonical_cli_options, command_line
     from agents.train import build_parser
 
-    parsed = vars(build_parser().parse_args(argv))  # what agents.train will be given
-    assert parsed["random_steps"] == 100 and parsed["seed"] == 0
+    s = expand(SPEC.replace("[train]", "[train]\ntensorboard = false\nexploration_noise = 0.2"))
+    point = s.points[0]
+    run = sweep.spec.run_config(point.options)
+    assert run.algo_config.random_steps == 100 and run.actor_options["hidden_sizes"] == [16, 16]
+    assert run.algo_config.exploration_noise == 0.2 and run.actor == "mlp" and run.seed == 0
+    assert run.algo_config.critic_hidden_sizes == (16, 16)
+    assert run.eval_episodes == 0  # the sweep evaluates itself
+    task = sweep.task_of(point, tmp_path, s.resources)
+    assert task["tensorboard"] is False and task["threads"] == 1
+    protocol = sweep.spec.eval_protocol(point.eval)
+    assert (protocol.episodes, protocol.obs_noise) == (2, (0, 0.1))
+    # the same options as flags (what --dry-run prints) parse back to the same options
+    given = sweep.spec.point_options(point.options)
+    argv = command_line(given).split()
+    assert argv[argv.index("--random-steps"):][:2] == ["--random-steps", "100"]
+    assert argv[argv.index("--actor-hidden"):][:3] == ["--actor-hidden", "16", "16"]
+    assert "--no-tensorboard" in argv
+    parsed = canonical_cli_options(vars(build_parser().parse_args(argv)))
+    assert parsed == given
 
 
-def test_on_off_flags() -> None:
-    import argparse
+def test_on_off_keys() -> None:
+    """On/off options take true / false only; false of a --no- flag and of a --flag differ."""
+    from agents.runs.options import command_line, options_from_mapping
 
-    parser = argparse.ArgumentParser(prog="p")
-    parser.add_argument("--fast", action="store_true")
-    parser.add_argument("--no-log", dest="log", action="store_false")
-    parser.add_argument("--color", action=argparse.BooleanOptionalAction)
-    parser.add_argument("--tag", action="append")
-    flags = sweep._Flags(parser)
-    assert flags.argv("fast", True) == ["--fast"] and flags.argv("fast", False) == []
-    assert flags.argv("log", False) == ["--no-log"] and flags.argv("log", True) == []
-    assert flags.argv("color", False) == ["--no-color"]
-    assert flags.argv("color", True) == ["--color"]
-    assert flags.argv("tag", ["a", "b"]) == ["--tag", "a", "--tag", "b"]
-    with pytest.raises(sweep.SpecError, match="true or false"):
-        flags.argv("fast", 1)
+    assert options_from_mapping({"score_all_steps": True}) == {"score_all_steps": True}
+    assert options_from_mapping({"tensorboard": False}) == {"tensorboard": False}
+    assert command_line({"score_all_steps": True}) == "--score-all-steps"
+    assert command_line({"score_all_steps": False}) == ""
+    assert command_line({"rollout_clip": False}) == "--no-rollout-clip"
+    assert command_line({"rollout_clip": True}) == "--rollout-clip"
+    assert command_line({"actor_option": {"width": 8, "act": "relu"}}) == \
+        "--actor-option width=8 --actor-option 'act=\"relu\"'"
+    with pytest.raises(ValueError, match="true or false"):
+        options_from_mapping({"score_all_steps": 1})
 
 
 def test_variants_set_several_options_under_one_label() -> None:
@@ -128,7 +136,9 @@ BAD_SPECS = {
     "reserved key": (GRID + TRAIN + 'out = "x"\n', "set by the sweep"),
     "axis and option": ('[grid]\nseed = [0, 1]\n' + TRAIN + "seed = 3\n", "both"),
     "unknown baseline": ('baseline = "lqr"\n' + GRID + TRAIN, "baseline 'lqr'"),
-    "unknown eval key": (GRID + TRAIN + "[eval]\nepisodez = 3\n", "unknown key 'episodez'"),
+    "unknown eval key": (GRID + TRAIN + "[eval]\nepisodez = 3\n", "unknown key.*'episodez'"),
+    "option of another actor": ('[grid]\nseed = [0]\nvariant = [{label = "bad", k_init = 2.0}]\n'
+                                + TRAIN, "--k-init does not apply to actor 'mlp'"),
 }
 
 
@@ -148,19 +158,15 @@ def test_bad_specs_fail_before_anything_runs(case: str, tmp_path: Path,
     assert not out.exists()
 
 
-def test_method_axis_passes_method_flags(tmp_path: Path) -> None:
+def test_method_axis_sets_the_methods(tmp_path: Path) -> None:
     from agents.methods import method_names
-    from agents.train import build_parser
 
-    if not any("--method" in a.option_strings for a in build_parser()._actions):
-        pytest.skip("agents.train has no --method flag yet")
     name = method_names()[0]
     s = expand(f'[grid]\nseed = [0]\nmethod = ["none", "{name}"]\n' + TRAIN)
     assert [p.label for p in s.points] == ["none", name]
-    plain, with_method = (sweep.task_of(p, tmp_path, s.resources)["train_argv"]
-                          for p in s.points)
-    assert "--method" not in plain
-    assert with_method[with_method.index("--method") + 1] == name
+    plain, with_method = (sweep.spec.run_config(p.options) for p in s.points)
+    assert plain.methods == ()
+    assert [m.name for m in with_method.methods] == [name]
 
 
 def test_methods_are_checked_against_the_registry() -> None:
@@ -180,14 +186,18 @@ def test_methods_are_checked_against_the_registry() -> None:
 
     if "sweep-test-tiny" not in method_names():
         register_method(TinyMethod)
-    sweep.check_methods("sweep-test-tiny:weight=0.5")
-    sweep.check_methods(["none"])
+
+    def check(methods: Any) -> None:
+        sweep.spec.run_config({"env": ENV_ID, "method": methods})
+
+    check("sweep-test-tiny:weight=0.5")
+    check(["none"])
     with pytest.raises(sweep.SpecError, match="unknown method 'nope'"):
-        sweep.check_methods(["sweep-test-tiny", "nope"])
+        check(["sweep-test-tiny", "nope"])
     with pytest.raises(sweep.SpecError, match="no option"):
-        sweep.check_methods("sweep-test-tiny:wieght=1")
+        check("sweep-test-tiny:wieght=1")
     with pytest.raises(sweep.SpecError, match="weight must be >= 0"):
-        sweep.check_methods("sweep-test-tiny:weight=-1")
+        check("sweep-test-tiny:weight=-1")
 
 
 @pytest.mark.parametrize("spec", sorted((REPO / "benchmarks" / "sweeps").glob("*.toml")),
@@ -355,9 +365,19 @@ def test_changed_evaluation_protocol_reevaluates_only(local_sweep: Path, tmp_pat
 
 def test_a_failed_point_does_not_stop_the_others(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
-    # k_init is not an option of the MLP actor: that point fails in agents.train.
-    text = ('[grid]\nseed = [0]\nvariant = [{label = "ok"}, {label = "bad", k_init = 2.0}]\n'
-            + TRAIN.replace("400", "200") + "[eval]\nepisodes = 1\n")
+    # An actor registered in this process only: the spec is valid here, and the point fails
+    # in its (spawned) worker, which does not know the actor.
+    from torch import nn
+
+    from agents import actor_names, register_actor
+
+    if "sweep-test-here-only" not in actor_names():
+        register_actor("sweep-test-here-only",
+                       lambda obs_dim, act_dim, hidden_sizes=(16,): nn.Sequential(
+                           nn.Linear(obs_dim, act_dim), nn.Tanh()),
+                       defaults={"hidden_sizes": [16]})
+    text = ('[grid]\nseed = [0]\nvariant = [{label = "ok"}, {label = "bad", actor = '
+            '"sweep-test-here-only"}]\n' + TRAIN.replace("400", "200") + "[eval]\nepisodes = 1\n")
     spec, out = write_spec(tmp_path, text), tmp_path / "sweep"
     assert sweep.main([str(spec), "--out", str(out), "--no-progress", "--workers", "1"]) == 1
     printed = capsys.readouterr().out
@@ -366,7 +386,7 @@ def test_a_failed_point_does_not_stop_the_others(tmp_path: Path,
     status = sweep.read_status(bad)
     assert status["state"] == "failed" and (bad / "error.txt").is_file()
     assert f"failed: {bad.name}: {status['error']}" in printed  # listed with its error
-    assert "agents.train" in status["error"]  # agents.train's own message
+    assert "unknown actor 'sweep-test-here-only'" in status["error"]  # the run's own message
     ok = next(out.glob("*__ok__*"))
     assert sweep.read_status(ok)["state"] == "done"
     # rerun: the failed point is listed, not retried; with --retry-failed it is
@@ -398,15 +418,13 @@ def test_a_stop_outside_training_is_resumable_not_a_failure(
         case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # A stop that reaches run_point itself (not agents.train's checkpointing handler) leaves
     # the point interrupted, so that a rerun resumes it; only a real error marks it failed.
-    import agents.train
-
     raised = {"ray-exit": _ray_exit(), "ctrl-c": KeyboardInterrupt(),
               "cli-error": SystemExit(2)}[case]
 
-    def stopped(argv: list[str]) -> int:
+    def stopped(*args: Any, **kwargs: Any) -> Any:
         raise raised
 
-    monkeypatch.setattr(agents.train, "main", stopped)
+    monkeypatch.setattr(sweep.point, "train_run", stopped)
     point = expand(SPEC).points[0]
     run_dir = tmp_path / point.name
     task = sweep.task_of(point, tmp_path, {"cpus": 1})

@@ -6,15 +6,17 @@ from __future__ import annotations
 
 import csv
 import json
+import shlex
 from pathlib import Path
 from typing import Any
 
 import pytest
 import tomllib
 
-import agents.evaluate as evaluate
+import agents.runs.evaluate as evaluate
 import agents.sweep as sweep
-from agents.train import RunConfig, resolve_run_config
+from agents.evaluate import main as evaluate_main
+from agents.runs.config import RunConfig, make_run_config
 from agents.train import main as train_main
 
 DI = "SmoothGym/DoubleIntegrator-v0"
@@ -52,7 +54,7 @@ def test_eval_env_kwargs_replace_the_training_ones(short_episodes: Path) -> None
     (result,) = final["results"].values()
     assert min(result["lengths"]) > 20  # the env's own limit (200) or its termination
     out = short_episodes / "default.json"
-    assert evaluate.main([str(short_episodes), "--episodes", "2", "--json", str(out)]) == 0
+    assert evaluate_main([str(short_episodes), "--episodes", "2", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["env_kwargs"] == {}
     (result,) = data["results"].values()
@@ -75,8 +77,8 @@ def test_evaluation_defaults_to_the_training_kwargs(tmp_path: Path,
 
     monkeypatch.setattr(evaluate, "evaluate_policy", recording)
     default, explicit = tmp_path / "default.json", tmp_path / "explicit.json"
-    assert evaluate.main([str(out), "--episodes", "2", "--json", str(default)]) == 0
-    assert evaluate.main([str(out), "--episodes", "2", "--env-kwargs", json.dumps(HALF),
+    assert evaluate_main([str(out), "--episodes", "2", "--json", str(default)]) == 0
+    assert evaluate_main([str(out), "--episodes", "2", "--env-kwargs", json.dumps(HALF),
                           "--json", str(explicit)]) == 0
     assert used == [HALF, HALF]
     assert json.loads(default.read_text())["results"] == \
@@ -105,7 +107,7 @@ def test_bad_kwargs_exit_2_before_anything_is_written(
 
 def test_a_config_json_from_before_the_fields_reads_back() -> None:
     """Runs recorded before these flags existed: the env's own kwargs, for both."""
-    config = resolve_run_config({"env": DI}).to_dict()
+    config = make_run_config({"env": DI}).to_dict()
     del config["env_kwargs"], config["eval_env_kwargs"]
     run = RunConfig.from_dict(config)
     assert run.env_kwargs == {} and run.eval_env_kwargs is None
@@ -156,13 +158,15 @@ episodes = 2
 """
 
 
-def test_a_sweep_passes_the_kwargs_as_the_flags_json() -> None:
+def test_a_sweep_passes_the_kwargs_to_the_run() -> None:
+    from agents.runs.options import command_line
+
     s = sweep.expand(tomllib.loads(SPEC))
-    argv = sweep.task_of(s.points[0], Path("/sweep"), s.resources)["train_argv"]
+    run = sweep.spec.run_config(s.points[0].options)
+    assert run.env_kwargs == {"max_episode_steps": 50} and run.eval_env_kwargs == {}
+    argv = shlex.split(command_line(sweep.spec.point_options(s.points[0].options)))
     assert json.loads(argv[argv.index("--env-kwargs") + 1]) == {"max_episode_steps": 50}
     assert json.loads(argv[argv.index("--eval-env-kwargs") + 1]) == {}
-    run = resolve_run_config(sweep.TrainFlags().parse(argv))
-    assert run.env_kwargs == {"max_episode_steps": 50} and run.eval_env_kwargs == {}
 
 
 def test_bad_train_kwargs_in_a_spec_fail_before_anything_runs() -> None:

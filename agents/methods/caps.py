@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import torch
 
-from agents.methods import register_method
 from agents.methods._checks import arg
 from agents.methods.base import SmoothingMethod, UpdateContext
+from agents.methods.registry import register_method
 from smoothgym import validation
 
 

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import gymnasium as gym
 from torch import nn
 
-from agents.methods import register_method
 from agents.methods._checks import arg, is_vector
 from agents.methods.base import SmoothingMethod
+from agents.methods.registry import register_method
 from smoothgym import validation
 
 

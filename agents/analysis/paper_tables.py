@@ -2,7 +2,8 @@
 ``paper_4_2.py``.
 
 A sweep directory (``agents.sweep``) is read with ``agents.report.load_sweep``; each cell's
-scores over seeds are summarised by ``agents.stats.summarize`` (the interquartile mean with its
+scores over seeds are summarised by ``agents.analysis.stats.summarize`` (the interquartile mean
+with its
 95 % percentile-bootstrap CI, and mean ± std), exactly as ``agents.report`` does. What is
 specific to the paper's tables lives here: one table per env and training noise, rows = (noise
 level, actor), our numbers beside the paper's mean ± std, and reference controllers (LQR, MPC)
@@ -12,7 +13,6 @@ evaluated with the sweep's own evaluation protocol, cached as JSON under
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents import stats
-from agents.report import SWEEP_FILE, SweepData, load_sweep
+from agents.analysis import stats
+from agents.analysis.report import SWEEP_FILE, SweepData, load_sweep
+from agents.runs.evaluate import EvalProtocol
 
 REFERENCES = "references"
 #: Display names of the paper's actors; an ``-env`` actor is the same LipsNet in env units.
@@ -103,12 +104,11 @@ def load(sweep_dir: str | Path) -> Sweep:
     return Sweep(sweep_dir, data, list(groups.values()), protocol)
 
 
-def protocol_args(protocol: Mapping[str, Any]) -> argparse.Namespace:
-    """An [eval] protocol as ``agents.evaluate`` parses it (the sweep's own flag mapping)."""
-    from agents.evaluate import build_parser
-    from agents.sweep import EvalFlags
+def protocol_args(protocol: Mapping[str, Any]) -> EvalProtocol:
+    """An [eval] protocol table as the sweep reads it (:class:`agents.runs.EvalProtocol`)."""
+    from agents.sweep.spec import eval_protocol
 
-    return build_parser().parse_args(["RUN_DIR", *EvalFlags().protocol_argv(protocol)])
+    return eval_protocol(protocol)
 
 
 # -- reference controllers ----------------------------------------------------------------------
@@ -127,7 +127,7 @@ def read_reference(path: Path) -> dict[str, Any] | None:
 
 
 def write_reference(path: Path, payload: Mapping[str, Any]) -> None:
-    from agents.checkpoint import atomic_json_save
+    from agents.runs.checkpoint import atomic_json_save
 
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_json_save(dict(payload), path)
@@ -213,7 +213,7 @@ def describe(sweep: Sweep, group: Group) -> str:
 
 
 FOOTNOTE = ("*Ours: each run's mean over its evaluation episodes, then over seeds (n): the "
-            "interquartile mean with its 95 % percentile bootstrap CI (agents.stats, as "
+            "interquartile mean with its 95 % percentile bootstrap CI (agents.analysis.stats, as "
             "agents.report) and mean ± std (population) for comparison with the paper's mean "
             "± std. A reference controller is one deterministic policy: its cells are mean ± "
             "std over its evaluation episodes (n = episodes).*")

@@ -119,6 +119,11 @@ class MPC:
         self._z = self.solve(x, z0, self.config.iterations)
         return self._z
 
+    @property
+    def last_plan(self) -> torch.Tensor | None:
+        """The plans z (B, H) of the last :meth:`plan` (None after :meth:`reset`)."""
+        return self._z
+
     def act(self, states: np.ndarray) -> np.ndarray:
         """First actions of the optimised plans in the env's units: (B, 1) for (B, state_dim)
         states, (1,) for one state."""
@@ -126,3 +131,31 @@ class MPC:
         z = self.plan(states)
         a = self.bound * np.tanh(z[:, :1].numpy())
         return a[0] if states.ndim == 1 else a
+
+
+class MPCController:
+    """MPC on the true state as a controller of :func:`agents.runs.evaluate.evaluate_policy`.
+
+    ``act(obs, info)`` reads the clean model state from the env's info
+    (``model.state_from_env``: the paper's MPC saw no observation noise) and returns the first
+    action of the optimised plan; with lockstep episodes (a batch of observations and a list of
+    infos) it solves them as one batched problem. ``reset()`` forgets the warm start. The
+    states of the last call are kept in ``last_states`` (the plans in ``mpc.last_plan``).
+    """
+
+    def __init__(self, model: Any, config: MPCConfig | None = None) -> None:
+        self.model = model
+        self.mpc = MPC(model, config)
+        self.last_states: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.mpc.reset()
+
+    def act(self, obs: np.ndarray, info: Any) -> np.ndarray:
+        if isinstance(info, list):  # lockstep: one info per episode
+            states = np.stack([self.model.state_from_env(o, i) for o, i in
+                               zip(obs, info, strict=True)])
+        else:
+            states = np.asarray(self.model.state_from_env(obs, info))
+        self.last_states = states
+        return self.mpc.act(states)

@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 
 import torch
 
-from agents.model_based import ModelBasedAgent, ModelBasedConfig, Rollout
+from agents.algorithms.model_based import ModelBasedAgent, ModelBasedConfig, Rollout
 
 
 @dataclass

@@ -3,7 +3,8 @@
 Read top to bottom: the configuration (defaults = the LipsNet paper's table 13), the TD target,
 then the agent. Its interaction loop (uniform random actions for ``random_steps``, then the
 actor plus Gaussian exploration noise; episode bookkeeping; ``iteration`` / ``learn``) is
-:class:`agents.off_policy.OffPolicyAgent`'s, shared with the model-based agents; here are what
+:class:`agents.algorithms.off_policy.OffPolicyAgent`'s, shared with the model-based agents; here
+are what
 a step stores (the transition with the methods' fields) and the update, written as in
 CleanRL's ``td3_continuous_action.py`` and
 SB3's ``TD3.train``: the clipped double-Q target with target policy smoothing, the critic loss
@@ -42,19 +43,20 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.actors import ActorFactory, build_actor, resolve_actor_options
-from agents.buffer import ReplayBuffer
-from agents.checkpoint import jsonable, pickle_env
-from agents.envs import (
+from agents.algorithms.actors import ActorFactory, build_actor, resolve_actor_options
+from agents.algorithms.buffer import ReplayBuffer
+from agents.algorithms.envs import (
     apply_methods,
     check_action_space,
     check_single_env,
     float_observations,
     normalised_actions,
 )
-from agents.methods import SmoothingMethod, UpdateContext, make_method
-from agents.networks import TwinCritic
-from agents.off_policy import OffPolicyAgent, OffPolicyConfig
+from agents.algorithms.networks import TwinCritic
+from agents.algorithms.off_policy import OffPolicyAgent, OffPolicyConfig, pickle_env
+from agents.methods.base import SmoothingMethod, UpdateContext
+from agents.methods.registry import method_records
+from agents.utils import jsonable
 
 
 @dataclass
@@ -122,11 +124,12 @@ class TD3(OffPolicyAgent):
     """TD3 on any Gymnasium env with a bounded Box action space.
 
     Args:
-        env: the training env (``agents.envs.make_env`` builds the standard stack). It is
+        env: the training env (``agents.algorithms.envs.make_env`` builds the standard stack). It is
             wrapped here by each method's ``wrap_env(training=True)``, then with
             ``RescaleAction(-1, 1)`` (and float32 observations if needed).
         actor: a registered actor name (``mlp``, ``mlp-sn``, ``lipsnet-g``, ``lipsnet-l``, ...)
-            or a factory ``(obs_dim, act_dim, **options) -> nn.Module`` (see agents.actors).
+            or a factory ``(obs_dim, act_dim, **options) -> nn.Module`` (see
+            agents.algorithms.actors).
         actor_options: options for the actor (e.g. ``penalty``, ``k_init``, ``layer_norms``).
         config: TD3 hyperparameters (default: paper table 13).
         seed: seeds network init (torch), sampling and target noise (a torch Generator),
@@ -193,7 +196,7 @@ class TD3(OffPolicyAgent):
         self._init_loop()
         self.prev_obs: np.ndarray | None = None  # the one before obs (= obs at an episode start)
 
-    # -- the loop's hooks (agents.off_policy) -----------------------------------------------
+    # -- the loop's hooks (agents.algorithms.off_policy) -------------------------------------------
 
     def _begin_episode(self, info: Mapping[str, Any]) -> None:
         self.prev_obs = self.obs
@@ -342,16 +345,6 @@ class TD3(OffPolicyAgent):
         torch.set_rng_state(state["torch_rng"])
         self._load_loop_state(state)
 
-
-
-def method_records(methods: Sequence[SmoothingMethod]) -> list[dict[str, Any]]:
-    """``[{"name": ..., "options": {...}}, ...]``: the methods as config.json records them."""
-    return [{"name": m.name, "options": jsonable(m.options())} for m in methods]
-
-
-def methods_from_records(records: Sequence[Mapping[str, Any]] | None) -> list[SmoothingMethod]:
-    """Rebuild the methods of :func:`method_records` (registered by ``import agents.methods``)."""
-    return [make_method(r["name"], r.get("options")) for r in records or ()]
 
 
 def resolve_device(device: str | torch.device) -> torch.device:

@@ -1,6 +1,7 @@
 """The off-policy interaction loop, written once for TD3 and the model-based agents.
 
-TD3 (:mod:`agents.td3`) and INFADP / SPIL (:mod:`agents.model_based`) train the same way:
+TD3 (:mod:`agents.algorithms.td3`) and INFADP / SPIL (:mod:`agents.algorithms.model_based`) train
+the same way:
 take ``train_freq`` env steps, store what each step saw in a replay buffer, then make a batch
 of updates from it; checkpoints happen only between such iterations, where the whole state is
 known. :class:`OffPolicyAgent` owns that loop and everything around it:
@@ -52,13 +53,29 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.actors import DeterministicActing
-from agents.envs import normalised_actions
+from agents.algorithms.actors import DeterministicActing
+from agents.algorithms.envs import normalised_actions
 
 LR_SCHEDULES = ("constant", "linear")
 
 _C = TypeVar("_C", bound="OffPolicyConfig")
 _A = TypeVar("_A", bound="OffPolicyAgent")
+
+
+def pickle_env(env: gym.Env) -> bytes | None:
+    """The env with its full state (cloudpickle: Gymnasium's wrappers hold lambdas), or None.
+
+    None when it does not pickle, or when the base env is an ``EzPickle`` (MuJoCo, Box2D):
+    those unpickle by re-running the constructor, which would silently drop the state.
+    """
+    if isinstance(env.unwrapped, gym.utils.EzPickle):
+        return None
+    try:
+        import cloudpickle
+
+        return cloudpickle.dumps(env)
+    except Exception:  # noqa: BLE001 - whatever stops pickling means "not picklable"
+        return None
 
 
 class OffPolicyConfig:

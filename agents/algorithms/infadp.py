@@ -19,7 +19,7 @@ The original implementation alternated the two steps over iterations (value on e
 on odd update counts): ``alternate_updates=True`` does that. Termination inside a rollout masks
 later rewards and the bootstrap (the model includes the env's -100 penalty). What the policy
 sees at the first rollout step follows the original (``rollout_obs``; see
-:mod:`agents.model_based`).
+:mod:`agents.algorithms.model_based`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import ClassVar
 
 import torch
 
-from agents.model_based import ModelBasedAgent, ModelBasedConfig, Rollout
+from agents.algorithms.model_based import ModelBasedAgent, ModelBasedConfig, Rollout
 
 
 @dataclass
@@ -45,7 +45,7 @@ class INFADP(ModelBasedAgent):
     """INFADP on a SmoothGym env with a differentiable model (``smoothgym.dynamics.models``).
 
     Args:
-        env: the training env (``agents.envs.make_env`` builds the standard stack).
+        env: the training env (``agents.algorithms.envs.make_env`` builds the standard stack).
         actor: a registered actor name (``mlp``, ``mlp-sn``, ``lipsnet-g``, ``lipsnet-l``,
             ``lipsnet-g-env``, ``lipsnet-l-env``, ...) or a factory.
         actor_options: options for the actor.

@@ -133,7 +133,7 @@ def build_actor(
 
     A method may return a replacement actor (e.g. one on an observation history) or None to
     keep the current one; the result must still meet the actor contract. Used by training and
-    by ``agents.evaluate.load_policy`` so that both build the same network.
+    by ``agents.runs.evaluate.load_policy`` so that both build the same network.
     """
     module = make_actor(actor, obs_dim, act_dim, options)
     for method in methods:

@@ -1,6 +1,7 @@
 """The critic network of TD3: the twin Q functions as one batched, differentiable module.
 
-The actors live in :mod:`agents.actors` (selectable by name); the critic is always the same
+The actors live in :mod:`agents.algorithms.actors` (selectable by name); the critic is always the
+same
 ReLU MLP on ``cat(obs, action)``, so it is a fixed class here.
 """
 

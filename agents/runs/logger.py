@@ -16,14 +16,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import atomic_write
+from agents.runs.checkpoint import atomic_write
 
 PROGRESS_NAME = "progress.csv"
 EVAL_CSV_NAME = "eval.csv"
 TB_DIR = "tb"
 
 #: progress.csv columns (empty cell = not applicable, e.g. k_* for an MLP actor; p_hat to
-#: constraint_weight are SPIL's chance-constraint scalars, agents.spil).
+#: constraint_weight are SPIL's chance-constraint scalars, agents.algorithms.spil).
 CSV_COLUMNS = ("step", "episode", "return", "length", "terminated", "fluctuation", "sm",
                "critic_loss", "actor_loss", "k_mean", "k_std", "k_min", "k_max",
                "p_hat", "multiplier", "multiplier_integral", "reward_weight",

@@ -8,7 +8,8 @@ the env (:mod:`smoothgym.dynamics.models`), so both need the same machinery, gat
 * :class:`StateBuffer` - a replay buffer of ``(observation, clean model state)`` pairs: the
   observation the policy saw (noisy under observation noise) beside the true state;
 * :func:`value_network` - the state-value MLP V (table 9: [64, 64] ReLU);
-* :class:`ModelBasedAgent` - on the interaction loop of :class:`agents.off_policy.OffPolicyAgent`
+* :class:`ModelBasedAgent` - on the interaction loop of
+:class:`agents.algorithms.off_policy.OffPolicyAgent`
   (shared with TD3): what a step stores (``(observation, clean state)``), Gaussian exploration
   noise in the env's action units, model rollouts under the policy, soft target updates,
   ``state_dict`` / ``load_state_dict`` for exact resume. Subclasses add the losses;
@@ -19,8 +20,10 @@ the env (:mod:`smoothgym.dynamics.models`), so both need the same machinery, gat
 Learning rates: constant by default (the paper's tables 9 and 10). ``lr_schedule="linear"``
 decays every rate of the actor and value optimizers (f and K alike) linearly from its
 configured value to ``lr_final_fraction`` (default 0.02, i.e. 1/50) of it at the last update
-of the :meth:`~agents.off_policy.OffPolicyAgent.learn` call, with ``progress = global_step /
-total_steps`` (SB3's linear schedule; see :mod:`agents.off_policy`). A resumed run has the
+of the :meth:`~agents.algorithms.off_policy.OffPolicyAgent.learn` call, with ``progress =
+global_step /
+total_steps`` (SB3's linear schedule; see :mod:`agents.algorithms.off_policy`). A resumed run has
+the
 rates of the uninterrupted one.
 
 What the policy sees inside a rollout (``rollout_obs``): the original implementation feeds the
@@ -52,10 +55,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
-from agents.checkpoint import jsonable, pickle_env
-from agents.envs import check_action_space, float_observations, normalised_actions
-from agents.off_policy import LR_SCHEDULES, OffPolicyAgent, OffPolicyConfig
+from agents.algorithms.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
+from agents.algorithms.envs import check_action_space, float_observations, normalised_actions
+from agents.algorithms.off_policy import LR_SCHEDULES, OffPolicyAgent, OffPolicyConfig, pickle_env
+from agents.utils import jsonable
 
 ROLLOUT_OBS = ("stored", "clean")
 
@@ -412,7 +415,7 @@ class ModelBasedAgent(OffPolicyAgent):
         """Normalised actions -> the env's units, ``mid + half * a``."""
         return self._mid + self._half * action
 
-    # -- the loop's hooks (agents.off_policy) -----------------------------------------------
+    # -- the loop's hooks (agents.algorithms.off_policy) -------------------------------------------
 
     def _begin_episode(self, info: Mapping[str, Any]) -> None:
         self.state = self.model.state_from_env(self.obs, info)

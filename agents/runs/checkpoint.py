@@ -315,30 +315,3 @@ def save_checkpoint(
     atomic_torch_save({"format": CHECKPOINT_FORMAT, "version": FORMAT_VERSION, "run": dict(run),
                        "agent": dict(agent_state), "logger": dict(logger_state)},
                       run_dir / CHECKPOINT_NAME)
-
-
-def pickle_env(env: gym.Env) -> bytes | None:
-    """The env with its full state (cloudpickle: Gymnasium's wrappers hold lambdas), or None.
-
-    None when it does not pickle, or when the base env is an ``EzPickle`` (MuJoCo, Box2D):
-    those unpickle by re-running the constructor, which would silently drop the state.
-    """
-    if isinstance(env.unwrapped, gym.utils.EzPickle):
-        return None
-    try:
-        import cloudpickle
-
-        return cloudpickle.dumps(env)
-    except Exception:  # noqa: BLE001 - whatever stops pickling means "not picklable"
-        return None
-
-
-def jsonable(value: Any) -> Any:
-    """Tuples -> lists recursively, so options compare equal after a JSON round trip."""
-    if isinstance(value, Mapping):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

@@ -1,0 +1,44 @@
+"""The learning algorithms and their parts: the off-policy loop, TD3, INFADP, SPIL, the MPC
+reference, the replay buffer, the networks and the actor registry.
+
+:data:`ALGORITHMS` maps an ``--algo`` name to its agent and config classes. An agent takes
+``(env, actor, actor_options, config, seed, methods=..., device=...)`` and has ``learn``,
+``iteration``, ``policy``, ``predict``, ``state_dict`` / ``load_state_dict``, ``global_step``
+and what is logged: ``last_losses``, ``lipschitz_stats()``, ``training_scalars()`` (e.g.
+SPIL's p_hat and multiplier); its config is a dataclass with ``to_dict`` / ``from_dict``.
+Adding an algorithm is one entry here.
+
+    >>> from agents.algorithms import ALGORITHMS
+    >>> sorted(ALGORITHMS)
+    ['infadp', 'spil', 'td3']
+    >>> ALGORITHMS["td3"].classes()[1].__name__
+    'TD3Config'
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import NamedTuple
+
+__all__ = ["ALGORITHMS", "Algorithm"]
+
+
+class Algorithm(NamedTuple):
+    """Where an algorithm's agent and config classes live (imported when used)."""
+
+    module: str
+    agent: str
+    config: str
+
+    def classes(self) -> tuple[type, type]:
+        """``(agent class, config class)``."""
+        mod = importlib.import_module(self.module)
+        return getattr(mod, self.agent), getattr(mod, self.config)
+
+
+#: ``--algo`` name -> its agent and config classes.
+ALGORITHMS: dict[str, Algorithm] = {
+    "td3": Algorithm("agents.algorithms.td3", "TD3", "TD3Config"),
+    "infadp": Algorithm("agents.algorithms.infadp", "INFADP", "INFADPConfig"),
+    "spil": Algorithm("agents.algorithms.spil", "SPIL", "SPILConfig"),
+}

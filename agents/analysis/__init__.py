@@ -1,0 +1,4 @@
+"""Analysis of runs and sweeps: statistics over seeds (:mod:`~agents.analysis.stats`), sweep
+reports (:mod:`~agents.analysis.report`), and the LipsNet paper's tables and figures from sweep
+directories and run directories (:mod:`~agents.analysis.paper_tables`,
+:mod:`~agents.analysis.paper_figures`)."""

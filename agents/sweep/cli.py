@@ -1,0 +1,121 @@
+"""Command line: ``python -m agents.sweep SPEC.toml [--workers N] [--backend ray]``.
+
+    python -m agents.sweep benchmarks/sweeps/actors_double_integrator.toml --workers 2
+    python -m agents.sweep SPEC.toml --dry-run                # the grid and its size
+    python -m agents.sweep SPEC.toml --backend ray --address auto
+    python -m agents.report runs/sweeps/actors_double_integrator
+
+See docs/sweeps.md and :mod:`agents.sweep.spec` for the spec.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from agents.runs.options import command_line
+from agents.sweep.driver import plan, run_sweep
+from agents.sweep.spec import Point, SpecError, Sweep, load_spec, point_options
+from agents.sweep.state import ERROR_FILE, read_status
+
+__all__ = ["build_parser", "format_plan", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m agents.sweep",
+        description="Run a grid of training runs (seeds x methods x envs x noise) from a TOML "
+                    "spec, resumably, then evaluate each run; see docs/sweeps.md.")
+    p.add_argument("spec", type=Path, help="the sweep spec (TOML)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="sweep directory (runs/sweeps/<spec name>)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: Ray tasks (local)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel points (local) or CPUs of a started Ray runtime "
+                        "(default: the CPU count)")
+    p.add_argument("--address", default=None,
+                   help="Ray: connect to this cluster (e.g. auto) instead of starting one")
+    p.add_argument("--cpus-per-task", type=float, default=None,
+                   help="CPUs per point (spec [resources] cpus, else 1)")
+    p.add_argument("--gpus-per-task", type=float, default=None,
+                   help="Ray: GPUs per point (spec [resources] gpus, else 0)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun failed points too")
+    p.add_argument("--dry-run", action="store_true", help="print the grid, run nothing")
+    p.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="no progress bar")
+    return p
+
+
+def format_plan(sweep: Sweep, sweep_dir: Path, rows: list[tuple[Point, str]]) -> str:
+    """The ``--dry-run`` listing: the grid, its size, what a run would do with each point."""
+    sizes = " x ".join(f"{len(v)} {k}" for k, v in sweep.axes.items())
+    counts = {s: sum(1 for _, t in rows if t == s) for s in
+              ("new", "resume", "evaluate", "retry", "failed", "done")}
+    lines = [f"sweep {sweep.name}: {len(rows)} points ({sizes}) in {sweep_dir}",
+             "  " + ", ".join(f"{n} {s}" for s, n in counts.items() if n)]
+    width = max(len(p.name) for p, _ in rows)
+    for p, state in rows:
+        lines.append(f"  {p.index:>4}  {state:<8}  {p.name:<{width}}  "
+                     f"{p.total_steps} steps")
+    lines.append("each point trains like  python -m agents.train " +
+                 command_line(point_options(rows[0][0].options)) + " ...")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point (``smoothgym-sweep``); returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        sweep = load_spec(args.spec)
+        sweep_dir = args.out or Path("runs") / "sweeps" / re.sub(r"[^\w.-]+", "-", sweep.name)
+        if args.workers is not None and args.workers < 1:
+            raise SpecError(f"--workers must be >= 1, got {args.workers}")
+        for name in ("cpus_per_task", "gpus_per_task"):
+            value = getattr(args, name)
+            if value is not None and (not math.isfinite(value) or value < 0):
+                raise SpecError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+        if args.backend == "ray" and not args.dry_run:
+            try:
+                import ray  # noqa: F401
+            except ImportError:
+                raise SpecError("--backend ray needs Ray: pip install 'smoothgym[ray]'") \
+                    from None
+        if args.dry_run:
+            print(format_plan(sweep, sweep_dir, plan(sweep, sweep_dir,
+                                                     retry_failed=args.retry_failed)))
+            return 0
+        t0 = time.perf_counter()
+        outcome = run_sweep(sweep, sweep_dir, backend=args.backend, workers=args.workers,
+                            address=args.address, retry_failed=args.retry_failed,
+                            progress=args.progress, cpus=args.cpus_per_task,
+                            gpus=args.gpus_per_task)
+    except SpecError as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    minutes = (time.perf_counter() - t0) / 60
+    print(f"sweep {sweep.name} in {sweep_dir}: {len(outcome.done)} finished now, "
+          f"{len(outcome.skipped)} already finished, {len(outcome.interrupted)} interrupted, "
+          f"{len(outcome.failed) + len(outcome.not_retried)} failed ({minutes:.1f} min)")
+    for name, error in outcome.failed.items():
+        print(f"  failed: {name}: {error}  ({sweep_dir / name / ERROR_FILE})")
+    for name in outcome.not_retried:
+        error = read_status(sweep_dir / name).get("error")
+        print(f"  failed earlier (not retried; --retry-failed reruns it): {name}: {error}")
+    if outcome.interrupted:
+        print(f"  interrupted: rerun the same command to resume {len(outcome.interrupted)} "
+              f"point(s)")
+        return 130
+    if outcome.failed or outcome.not_retried:
+        return 1
+    print(f"report:  python -m agents.report {sweep_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

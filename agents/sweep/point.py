@@ -1,0 +1,151 @@
+"""One grid point, run in a worker process: train (or resume) it, then evaluate it.
+
+A point is trained with :func:`agents.runs.train_run` (or continued with
+:func:`agents.runs.resume_run` from its checkpoint) and scored with
+:func:`agents.runs.evaluate_run` under the sweep's protocol: the same functions the command
+lines call, so a sweep point and ``python -m agents.train`` / ``agents.evaluate`` with the
+same options give the same files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import time
+import traceback
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, atomic_json_save, load_file
+from agents.runs.lifecycle import RUN_FILES, resume_run, train_run
+from agents.sweep.spec import Point, eval_protocol, point_options, run_config
+from agents.sweep.state import (
+    ERROR_FILE,
+    EVAL_FILE,
+    LOG_FILE,
+    POINT_FILE,
+    point_state,
+    read_status,
+    set_status,
+)
+
+__all__ = ["run_point", "task_of"]
+
+
+def task_of(point: Point, sweep_dir: Path, resources: Mapping[str, float]) -> dict[str, Any]:
+    """Everything a worker needs for one point, as plain data (picklable, JSON-able)."""
+    given = point_options(point.options)
+    threads = int(given.get("threads", max(1, int(resources.get("cpus", 1)))))
+    return {"dir": str(sweep_dir / point.name), "point": point.to_dict(), "threads": threads,
+            "tensorboard": bool(given.get("tensorboard", False))}
+
+
+def _clear_run_files(run_dir: Path) -> None:
+    """Remove a run's files that never reached a checkpoint (so that a new run may start)."""
+    for name in (*RUN_FILES, EVAL_FILE, ERROR_FILE):
+        path = run_dir / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+
+
+@contextlib.contextmanager
+def _redirected(path: Path) -> Iterator[None]:
+    with path.open("a") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):
+        yield
+
+
+def _checkpoint_step(run_dir: Path) -> int | None:
+    """The env step of the run's last checkpoint (from the small policy.pt written with it)."""
+    try:
+        return int(load_file(run_dir / POLICY_NAME, POLICY_FORMAT)["step"])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _stop_request(exc: BaseException) -> bool:
+    """Whether ``exc`` stops a point from outside rather than failing it.
+
+    Outside training (where ``agents.train`` checkpoints on SIGINT / SIGTERM itself) a stop
+    arrives as a ``KeyboardInterrupt`` (Ctrl-C, ``ray.cancel``) or, in a Ray worker, as the
+    ``SystemExit`` carrying ``ray_terminate_msg`` that Ray's SIGTERM handler raises when the
+    driver died or the node is stopped. Any other ``SystemExit`` is an error of the point.
+    """
+    return isinstance(exc, KeyboardInterrupt) or (
+        isinstance(exc, SystemExit) and hasattr(exc, "ray_terminate_msg"))
+
+
+def _train(task: Mapping[str, Any], run_dir: Path, action: str) -> int | None:
+    """Train or resume the point; returns the signal that stopped it, if one did."""
+    point = task["point"]
+    process = {"progress": False, "tensorboard": task["tensorboard"],
+               "threads": int(task["threads"]), "echo": print}
+    if action == "new":
+        _clear_run_files(run_dir)
+        result = train_run(run_config(point["options"]), run_dir, **process)
+    else:
+        set_status(run_dir, "running", resumed_from=_checkpoint_step(run_dir))
+        result = resume_run(run_dir, **process)
+    return result.stopped_by
+
+
+def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
+    """Train (or resume) and evaluate one point; the outcome is in status.json.
+
+    Returns ``{"name", "state", "error"}``: state ``done``, ``interrupted`` or ``failed``.
+    Raises only Ray's own exit request, after recording the point as ``interrupted``.
+    """
+    run_dir = Path(task["dir"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    point = task["point"]
+    started = time.time()
+    attempts = int(read_status(run_dir).get("attempts", 0)) + 1
+    try:
+        os.environ.setdefault("OMP_NUM_THREADS", str(task["threads"]))
+        import torch
+
+        torch.set_num_threads(int(task["threads"]))
+        atomic_json_save(point, run_dir / POINT_FILE)
+        action = point_state(run_dir, point["eval"])
+        if action == "failed":  # asked to retry
+            action = "resume" if (run_dir / "checkpoint.pt").is_file() else "new"
+        set_status(run_dir, "running", attempts=attempts, action=action, started=started,
+                   pid=os.getpid(), host=os.uname().nodename, error=None)
+        (run_dir / ERROR_FILE).unlink(missing_ok=True)
+        with _redirected(run_dir / LOG_FILE):
+            print(f"\n== {time.strftime('%Y-%m-%d %H:%M:%S')} attempt {attempts}: {action}",
+                  flush=True)
+            if action in ("new", "resume"):
+                signum = _train(task, run_dir, action)
+                if signum is not None:  # stopped by a signal: checkpointed
+                    set_status(run_dir, "interrupted", exit_code=128 + signum)
+                    return {"name": point["name"], "state": "interrupted", "error": None}
+                set_status(run_dir, "trained", train_s=time.time() - started)
+            from agents.runs.evaluate import evaluate_run, format_table
+
+            t0 = time.time()
+            evaluation = evaluate_run(run_dir, eval_protocol(point["eval"]))
+            print(format_table(evaluation.rows, evaluation.title))
+            result = dict(evaluation.payload)
+            result.update(protocol=point["eval"], point=point["name"], label=point["label"],
+                          train_seed=point["seed"])
+            result["run_dir"] = run_dir.name
+            atomic_json_save(result, run_dir / EVAL_FILE)
+        set_status(run_dir, "done", eval_s=time.time() - t0, finished=time.time())
+        return {"name": point["name"], "state": "done", "error": None}
+    except BaseException as exc:  # noqa: BLE001 - a point's failure must not stop the sweep
+        if _stop_request(exc):  # resumable, not failed
+            with contextlib.suppress(OSError):
+                set_status(run_dir, "interrupted", error=None)
+            if isinstance(exc, SystemExit):
+                raise  # Ray asked its worker to exit: let it
+            return {"name": point["name"], "state": "interrupted", "error": None}
+        message = f"{type(exc).__name__}: {exc}"
+        with contextlib.suppress(OSError):
+            (run_dir / ERROR_FILE).write_text(traceback.format_exc())
+            set_status(run_dir, "failed", error=message)
+        return {"name": point["name"], "state": "failed", "error": message}
