@@ -26,20 +26,25 @@ import numpy as np
 
 __all__ = [
     "ArgumentTypeError",
+    "boolean",
     "check_action",
     "check_bounds",
     "check_options",
     "finite_array",
+    "finite_real",
     "nonnegative_int",
     "nonnegative_real",
+    "one_of",
     "optional_positive_int",
     "positive_int",
     "positive_real",
     "real_array",
+    "real_in_closed_interval",
     "real_in_half_open_interval",
     "real_in_open_interval",
     "scalar_action",
     "seed",
+    "sizes",
     "vector_seed",
 ]
 
@@ -101,6 +106,26 @@ def nonnegative_real(value: Any, name: str, unit: str = "") -> float:
     return float(value)
 
 
+def finite_real(value: Any, name: str) -> float:
+    """``value`` as a finite ``float`` of any sign."""
+    if not _is_real(value):
+        raise ArgumentTypeError(f"{name} must be a finite number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def real_in_closed_interval(value: Any, name: str, low: float, high: float) -> float:
+    """``value`` as a float with ``low <= value <= high`` (e.g. a discount or a probability
+    in [0, 1])."""
+    what = f"a number in [{low:g}, {high:g}]"
+    if not _is_real(value):
+        raise ArgumentTypeError(f"{name} must be {what}, got {value!r}")
+    if not (low <= value <= high):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return float(value)
+
+
 def real_in_open_interval(value: Any, name: str, low: float, high: float) -> float:
     """``value`` as a float with ``low < value < high``."""
     what = f"a number in ({low:g}, {high:g})"
@@ -119,6 +144,35 @@ def real_in_half_open_interval(value: Any, name: str, low: float, high: float) -
     if not (low < value <= high):
         raise ValueError(f"{name} must be {what}, got {value!r}")
     return float(value)
+
+
+def boolean(value: Any, name: str) -> bool:
+    """``value`` as a ``bool``: True or False (NumPy's too), not 0, 1 or a string."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ArgumentTypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def one_of(value: Any, name: str, choices: Iterable[Any]) -> Any:
+    """``value`` itself if it is one of ``choices``, else ValueError listing them."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+    return value
+
+
+def sizes(value: Any, name: str) -> tuple[int, ...]:
+    """``value`` as a tuple of positive ints (layer widths; may be empty): ArgumentTypeError
+    unless an iterable other than a string, ValueError unless every entry is an ``int >= 1``."""
+    if isinstance(value, (str, bytes)):
+        raise ArgumentTypeError(f"{name} must be a sequence of ints, got {value!r}")
+    try:
+        entries = tuple(value)
+    except TypeError as exc:
+        raise ArgumentTypeError(f"{name} must be a sequence of ints, got {value!r}") from exc
+    if not all(_is_int(s) and s >= 1 for s in entries):
+        raise ValueError(f"{name} must contain positive ints, got {value!r}")
+    return tuple(int(s) for s in entries)
 
 
 def seed(value: Any, name: str = "seed") -> int | None:

@@ -247,3 +247,62 @@ def test_humanoid_fluctuation_in_env_units():
     env_units = 0.4 * np.clip(actions[:steps].astype(np.float64), -1, 1)
     assert scores["env"] == pytest.approx(metrics.fluctuation_ratio(env_units), rel=1e-5)
     assert scores["agent"] == pytest.approx(metrics.fluctuation_ratio(actions[:steps]), rel=1e-5)
+
+
+# ------------------------------------------------------- bad actions never reach the physics
+def _bad_actions(shape):
+    """NaN, inf, None and a wrong shape, each with the error SmoothGym's own envs raise."""
+    from smoothgym import validation
+
+    nan = np.zeros(shape)
+    nan[0] = np.nan
+    inf = np.zeros(shape, np.float32)
+    inf[-1] = -np.inf
+    wrong = np.zeros((shape[0] + 1,))
+    out = []
+    for bad in (nan, inf, None, wrong, "0"):
+        with pytest.raises(ValueError) as expected:
+            validation.check_action(bad, shape)
+        out.append((bad, str(expected.value)))
+    return out
+
+
+def _assert_bad_actions_rejected(env_id, **kwargs):
+    """Each bad action raises check_action's ValueError, and the episode goes on as if it had
+    not been sent: the same observations as an env that was only sent the good actions."""
+    env, clean = gym.make(env_id, **kwargs), gym.make(env_id, **kwargs)
+    shape = env.action_space.shape
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs, clean.reset(seed=0)[0])
+    good = np.linspace(-0.5, 0.5, int(np.prod(shape)), dtype=np.float32).reshape(shape)
+    for bad, message in _bad_actions(shape):
+        with pytest.raises(ValueError) as got:
+            env.step(bad)
+        assert str(got.value) == message, (env_id, bad)
+        obs = env.step(good)[0]
+        np.testing.assert_array_equal(obs, clean.step(good)[0])
+        assert np.isfinite(obs).all()
+
+
+@pytest.mark.parametrize("env_id", list(DMC_IDS))
+def test_dmc_rejects_bad_actions_before_the_physics(env_id):
+    pytest.importorskip("shimmy", reason="shimmy (smoothgym[dmc]) is not installed")
+    pytest.importorskip("dm_control", reason="dm_control (smoothgym[dmc]) is not installed")
+    _assert_bad_actions_rejected(env_id)
+    _assert_bad_actions_rejected(env_id, obs_noise="paper")
+
+
+def test_humanoid_rejects_bad_actions_before_the_physics():
+    pytest.importorskip("mujoco", reason="mujoco (smoothgym[mujoco]) is not installed")
+    _assert_bad_actions_rejected("SmoothGym/Humanoid-v0")
+    _assert_bad_actions_rejected("SmoothGym/Humanoid-v0", version="v5", action_mode="tanh")
+
+
+def test_smoothgym_envs_raise_the_same_errors():
+    """The reference the setups follow: SmoothGym's own envs and check_action agree."""
+    env = gym.make("SmoothGym/DoubleIntegrator-v0")
+    env.reset(seed=0)
+    for bad, message in _bad_actions((1,)):
+        with pytest.raises(ValueError) as got:
+            env.step(bad)
+        assert str(got.value) == message

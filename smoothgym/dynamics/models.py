@@ -20,7 +20,9 @@ and offers
 
 Everything is the code of :mod:`smoothgym.dynamics` (shared with the envs), so a model and its
 env agree to float precision; gradients flow from rewards and states to actions and states.
-torch is imported only when a model is used.
+torch is imported only when a model is used. An env class names its model with a
+``dynamics_model()`` method (this module knows no env); :func:`model_for_env` calls it on a
+wrapped env, and any object with these methods (:class:`DynamicsModel`) can stand in for one.
 
     >>> import torch
     >>> from smoothgym.dynamics.models import DoubleIntegratorModel
@@ -33,14 +35,20 @@ torch is imported only when a model is used.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from smoothgym.dynamics import double_integrator as di
 from smoothgym.dynamics import vehicle as veh
 
-__all__ = ["DoubleIntegratorModel", "ModelStep", "VehicleTrackingModel", "model_for_env"]
+__all__ = [
+    "DoubleIntegratorModel",
+    "DynamicsModel",
+    "ModelStep",
+    "VehicleTrackingModel",
+    "model_for_env",
+]
 
 
 class ModelStep(NamedTuple):
@@ -50,6 +58,23 @@ class ModelStep(NamedTuple):
     reward: Any
     terminated: Any  # 1.0 where the step ends the episode, else 0.0
     constraint: Any  # g of the state before the step (<= 0 feasible), or None
+
+
+class DynamicsModel(Protocol):
+    """What model-based methods need of a model (:class:`DoubleIntegratorModel`, ...)."""
+
+    state_dim: int
+    obs_dim: int
+    act_dim: int
+    action_low: tuple[float, ...]
+    action_high: tuple[float, ...]
+    has_constraint: bool
+
+    def observe(self, state: Any) -> Any: ...
+
+    def step(self, state: Any, action: Any, clip: bool = True) -> ModelStep: ...
+
+    def state_from_env(self, obs: np.ndarray, info: Mapping[str, Any]) -> np.ndarray: ...
 
 
 class DoubleIntegratorModel:
@@ -163,19 +188,18 @@ class VehicleTrackingModel:
         return f"VehicleTrackingModel(reference={self.reference!r}, preview={self.preview})"
 
 
-def model_for_env(env: Any) -> DoubleIntegratorModel | VehicleTrackingModel:
-    """The model of a (wrapped) SmoothGym env; ValueError for envs without one."""
-    from smoothgym.envs.double_integrator import DoubleIntegratorEnv
-    from smoothgym.envs.vehicle_tracking import VehicleTrackingEnv
+def model_for_env(env: Any) -> DynamicsModel:
+    """The differentiable model of a (wrapped) env: its class's ``dynamics_model()``.
 
+    SmoothGym's double integrator and vehicle envs (single and native vector) name their model
+    that way; a ValueError for an env without one.
+    """
     base = getattr(env, "unwrapped", env)
-    if isinstance(base, DoubleIntegratorEnv):
-        return DoubleIntegratorModel()
-    if isinstance(base, VehicleTrackingEnv):
-        return VehicleTrackingModel(base.reference, base.preview)
-    raise ValueError(
-        f"no differentiable model for {type(base).__name__}; model-based agents run on "
-        "SmoothGym/DoubleIntegrator-v0, SmoothGym/VehicleSine-v0 and "
-        "SmoothGym/VehicleDoubleLine-v0"
-    )
-
+    make_model = getattr(base, "dynamics_model", None)
+    if not callable(make_model):
+        raise ValueError(
+            f"no differentiable model for {type(base).__name__} (its class defines no "
+            "dynamics_model()); model-based agents run on SmoothGym/DoubleIntegrator-v0, "
+            "SmoothGym/VehicleSine-v0 and SmoothGym/VehicleDoubleLine-v0"
+        )
+    return make_model()

@@ -10,6 +10,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
 from smoothgym.dynamics import double_integrator as di
+from smoothgym.dynamics.models import DoubleIntegratorModel
 from smoothgym.envs._vector import NativeVectorEnv
 from smoothgym.validation import check_bounds, check_options, finite_array, scalar_action
 
@@ -76,6 +77,8 @@ class DoubleIntegratorEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1.0 / di.DT))}
     #: The paper's observation noise level, U(-0.2, 0.2) per dimension (section 4.1).
     paper_obs_noise = 0.2
+    #: The paper scored the fluctuation over every step of an episode.
+    scoring_window: int | None = None
     dt = di.DT
 
     def __init__(
@@ -132,6 +135,10 @@ class DoubleIntegratorEnv(gym.Env[np.ndarray, np.ndarray]):
     def _obs(self) -> np.ndarray:
         return np.array((self._x1, self._x2), dtype=np.float32)
 
+    def dynamics_model(self) -> DoubleIntegratorModel:
+        """The differentiable (torch) model of this env, for model-based methods."""
+        return DoubleIntegratorModel()
+
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
@@ -152,6 +159,7 @@ class DoubleIntegratorVectorEnv(NativeVectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
     paper_obs_noise = DoubleIntegratorEnv.paper_obs_noise
+    scoring_window = DoubleIntegratorEnv.scoring_window
     dt = di.DT
     reset_option_keys = ("state",)
 
@@ -197,3 +205,7 @@ class DoubleIntegratorVectorEnv(NativeVectorEnv):
 
     def _observe(self) -> np.ndarray:
         return np.stack((self._x1, self._x2), axis=1).astype(np.float32)
+
+    def dynamics_model(self) -> DoubleIntegratorModel:
+        """The differentiable (torch) model of every sub-env, for model-based methods."""
+        return DoubleIntegratorModel()

@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode
 
 from smoothgym import validation
 from smoothgym.dynamics import vehicle as veh
+from smoothgym.dynamics.models import VehicleTrackingModel
 from smoothgym.envs._vector import NativeVectorEnv
 from smoothgym.validation import check_bounds, check_options, finite_array, scalar_action
 
@@ -201,6 +202,8 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1.0 / veh.PARAMS.dt))}
     #: The paper's observation noise level for figures 6 and 7, U(-0.002, 0.002) per dimension.
     paper_obs_noise = 0.002
+    #: The paper scored the fluctuation over every step of an episode.
+    scoring_window: int | None = None
     dt = veh.PARAMS.dt
 
     def __init__(
@@ -277,6 +280,10 @@ class VehicleTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         obs[N_STATE_OBS:] = self._y - self._window.ahead[:, 0]
         return obs
 
+    def dynamics_model(self) -> VehicleTrackingModel:
+        """The differentiable (torch) model of this env (its reference and preview)."""
+        return VehicleTrackingModel(self.reference, self.preview)
+
     def _info(self) -> dict[str, Any]:
         g = veh.constraint(self._drho)
         return {
@@ -312,6 +319,7 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
     paper_obs_noise = VehicleTrackingEnv.paper_obs_noise
+    scoring_window = VehicleTrackingEnv.scoring_window
     dt = veh.PARAMS.dt
     reset_option_keys = ("t0", "state")
 
@@ -386,6 +394,10 @@ class VehicleTrackingVectorEnv(NativeVectorEnv):
         )
         np.subtract(self._y, self._window.ahead, out=rows[N_STATE_OBS:])
         return rows.T.astype(np.float32, order="C")
+
+    def dynamics_model(self) -> VehicleTrackingModel:
+        """The differentiable (torch) model of every sub-env (their reference and preview)."""
+        return VehicleTrackingModel(self.reference, self.preview)
 
     def _info(self) -> dict[str, Any]:
         g = veh.constraint(self._drho)

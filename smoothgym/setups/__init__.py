@@ -7,9 +7,11 @@
 - ``SmoothGym/Humanoid-v0``: Gymnasium Humanoid-v4 (376 observations, the paper's;
   ``version="v5"``: 348) behind ActionBounds
 
-All have 1000-step episodes. Each takes ``obs_noise=`` (None, ``"paper"`` or a sigma).
-:func:`scoring_window` gives the steps the paper scored per episode (RecordActionFluctuation's
-default window). The modules import only
+All have 1000-step episodes. Each takes ``obs_noise=`` (None, ``"paper"`` or a sigma). The
+paper's noise level and scoring window of these envs of other libraries are carried by a
+:class:`PaperSetup` wrapper (SmoothGym's own envs declare them as class attributes), where
+``ObservationNoise(env, "paper")`` and RecordActionFluctuation's default window find them;
+:func:`scoring_window` gives the window of an id before any env is made. The modules import only
 NumPy and Gymnasium; Shimmy, dm_control and MuJoCo are imported when an env is made. See
 ``docs/setups.md``.
 """
@@ -23,8 +25,16 @@ import gymnasium as gym
 from smoothgym.registration import register_envs
 from smoothgym.setups.dmc import DMC_SETUPS, DmcSetup
 from smoothgym.setups.humanoid import HUMANOID_VERSIONS
+from smoothgym.setups.paper import PaperSetup
 
-__all__ = ["DMC_SETUPS", "HUMANOID_VERSIONS", "PAPER_SETUPS", "DmcSetup", "scoring_window"]
+__all__ = [
+    "DMC_SETUPS",
+    "HUMANOID_VERSIONS",
+    "PAPER_SETUPS",
+    "DmcSetup",
+    "PaperSetup",
+    "scoring_window",
+]
 
 register_envs()
 
@@ -43,8 +53,9 @@ def scoring_window(env_id: str) -> int | None:
 
     500 (of 1000) for ``SmoothGym/CartpoleSwingup-v0`` and ``SmoothGym/ReacherEasy-v0`` (paper
     section 4.3, appendix G); None (every step) for every other id, registered or not.
-    ``"smoothgym:SmoothGym/..."`` ids work too. RecordActionFluctuation's ``window="auto"``
-    default applies it.
+    ``"smoothgym:SmoothGym/..."`` ids work too. Read from the registered kwargs, without making
+    the env; a made env carries the same number as its ``scoring_window`` (on its
+    :class:`PaperSetup` wrapper), which RecordActionFluctuation's ``window="auto"`` applies.
 
     Example:
         >>> from smoothgym.setups import scoring_window

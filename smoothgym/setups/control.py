@@ -16,6 +16,8 @@ from typing import Any
 
 from gymnasium.envs.registration import load_env_creator
 
+from smoothgym.noise import NoiseLike, NoiseSpec
+
 __all__ = ["TASKS", "make_control", "with_obs_noise"]
 
 #: task -> (single-env class, native vector-env class), as entry-point strings.
@@ -31,14 +33,20 @@ TASKS: dict[str, tuple[str, str]] = {
 }
 
 
-def with_obs_noise(env: Any, obs_noise: Any = None, noise_distribution: str = "uniform") -> Any:
-    """Wrap ``env`` (a single or a vector env) in ObservationNoise unless ``obs_noise`` is None.
+def with_obs_noise(
+    env: Any, obs_noise: NoiseLike = None, noise_distribution: str = "uniform"
+) -> Any:
+    """Wrap ``env`` (a single or a vector env) in ObservationNoise unless it adds no noise.
 
-    ``obs_noise``: None (no wrapper), ``"paper"`` (the env's ``paper_obs_noise``), a number or
-    one number per observation dimension (the U(-sigma, sigma) half-width);
+    ``obs_noise``: None (no wrapper), ``"paper"`` (the env's ``paper_obs_noise``; no wrapper
+    where that is 0, as on the Humanoid setup), a number or one number per observation
+    dimension (the U(-sigma, sigma) half-width), or a :class:`~smoothgym.noise.NoiseSpec`;
     ``noise_distribution``: ``"uniform"`` or ``"gaussian"`` (see ObservationNoise).
     """
     if obs_noise is None:
+        return env
+    spec = NoiseSpec(obs_noise, "obs_noise")
+    if spec.is_paper and spec.resolve(env, "obs_noise").is_zero:
         return env
     from gymnasium.vector import VectorEnv
 

@@ -12,7 +12,12 @@
   and ``metadata["render_fps"]`` its rate ``1 / dt``, so recorded videos play at real speed
   (Shimmy reports 10 frames per second whatever the task's rate),
 - ``RecordActionFluctuation(env)`` scores the paper's window by default (the first 500 steps
-  for cartpole and reacher, section 4.3 and appendix G; :func:`smoothgym.setups.scoring_window`).
+  for cartpole and reacher, section 4.3 and appendix G; :func:`smoothgym.setups.scoring_window`),
+- NaN, infinite, None or wrongly shaped actions rejected with a ValueError before dm_control's
+  physics sees them (as SmoothGym's own envs reject them).
+
+The paper's noise table and window are carried by a :class:`~smoothgym.setups.PaperSetup`
+wrapper (above ActionBounds, below ObservationNoise), not set on Shimmy's env.
 
 Shimmy and dm_control are imported only when such an env is made.
 """
@@ -129,6 +134,7 @@ def make_dmc(
     from shimmy.dm_control_compatibility import DmControlCompatibilityV0
 
     from smoothgym.setups.control import with_obs_noise
+    from smoothgym.setups.paper import PaperSetup
     from smoothgym.wrappers import ActionBounds
 
     dm_env = suite.load(
@@ -137,8 +143,6 @@ def make_dmc(
     env: Any = DmControlCompatibilityV0(dm_env, render_mode=render_mode)
     # Shimmy's metadata says 10 fps; a frame is rendered per control step of dt seconds.
     env.metadata = {**env.metadata, "render_fps": round(1.0 / dm_env.control_timestep())}
-    # Like the SmoothGym env classes: ObservationNoise(env, "paper") reads this.
-    env.paper_obs_noise = spec.paper_obs_noise
     keys = [(k, int(np.prod(s.shape))) for k, s in env.observation_space.spaces.items()]
     if tuple(keys) != spec.obs_keys:
         raise RuntimeError(
@@ -149,4 +153,6 @@ def make_dmc(
         warnings.filterwarnings("ignore", message=".*precision lowered by casting to float32")
         env = DtypeObservation(env, np.float32)
     env = ActionBounds(env, mode="clip")
+    # The paper's noise and window, as SmoothGym's env classes declare them; checked actions.
+    env = PaperSetup(env, spec.paper_obs_noise, spec.fluctuation_window)
     return with_obs_noise(env, obs_noise, noise_distribution)

@@ -6,9 +6,11 @@
 always-zero entries, restores the contact cost and changes the healthy reward, so its returns
 differ from the paper's), for comparisons with newer work. RecordActionFluctuation scores the
 actions in the env's units ([-0.4, 0.4], what the actuators receive: it maps them through
-ActionBounds). The paper added no observation noise here, so ``obs_noise="paper"`` adds none;
-a number or per-dimension sigma adds ObservationNoise. ``env.unwrapped.dt`` is MuJoCo's
-0.015 s (frame skip 5). MuJoCo is imported only when the env is made.
+ActionBounds). The paper added no observation noise here, so ``obs_noise="paper"`` adds none
+(the :class:`~smoothgym.setups.PaperSetup` wrapper says ``paper_obs_noise = 0.0``); a number
+or per-dimension sigma adds ObservationNoise. NaN, infinite, None or wrongly shaped actions are
+rejected with a ValueError before MuJoCo sees them. ``env.unwrapped.dt`` is MuJoCo's 0.015 s
+(frame skip 5). MuJoCo is imported only when the env is made.
 """
 
 from __future__ import annotations
@@ -54,10 +56,13 @@ def make_humanoid(
     from gymnasium.envs.registration import load_env_creator
 
     from smoothgym.setups.control import with_obs_noise
+    from smoothgym.setups.paper import PaperSetup
     from smoothgym.wrappers import ActionBounds
 
     spec = gym.spec(f"Humanoid-{version}")
     env = load_env_creator(spec.entry_point)(**{**spec.kwargs, **kwargs})
-    env.paper_obs_noise = 0.0  # the paper's level: none (ObservationNoise(env, "paper") reads it)
     env = ActionBounds(env, mode=action_mode)
-    return with_obs_noise(env, None if obs_noise == "paper" else obs_noise, noise_distribution)
+    # The paper's noise level here is none (so obs_noise="paper" adds no wrapper); every step
+    # is scored; actions are checked before MuJoCo sees them.
+    env = PaperSetup(env, paper_obs_noise=0.0, scoring_window=None)
+    return with_obs_noise(env, obs_noise, noise_distribution)

@@ -75,10 +75,11 @@ class RecordActionFluctuation(
             from ``render_fps``). "sm" uses FFT-bin frequencies, which makes it independent of
             dt, so any env works without one.
         window: score only the first ``window`` steps of each episode: ``"auto"`` (default)
-            the paper's window for a paper setup (500 steps for ``SmoothGym/CartpoleSwingup-v0``
-            and ``SmoothGym/ReacherEasy-v0``, paper section 4.3; see
-            :func:`smoothgym.setups.scoring_window`) and every step for any other env; None
-            every step; an int that many. Only the scored steps are stored, so the memory of a
+            the env's ``scoring_window``, the paper's window (500 steps for
+            ``SmoothGym/CartpoleSwingup-v0`` and ``SmoothGym/ReacherEasy-v0``, paper section
+            4.3; carried by their :class:`~smoothgym.setups.PaperSetup` wrapper and found
+            through the wrappers), every step for an env without one; None every step; an int
+            that many. Only the scored steps are stored, so the memory of a
             record is bounded by ``window`` however long an episode runs (a continuing task).
         buffer_length: length of :attr:`smoothness_queue`.
         info_key: the info key of the scores.

@@ -11,8 +11,8 @@ import numpy as np
 from gymnasium import spaces
 
 from smoothgym import validation
+from smoothgym.attributes import SCORING_WINDOW, env_attr
 from smoothgym.metrics import ALL_SCORES, ragged_scores
-from smoothgym.wrappers.utils import env_attr
 
 __all__ = ["EpisodeScorer", "env_units", "resolve_dt", "resolve_window"]
 
@@ -22,25 +22,24 @@ SCORE_CHUNK = 256
 
 
 def resolve_window(window: int | str | None, env: Any) -> int | None:
-    """The number of steps to score per episode: ``window``, or with ``"auto"`` the window of
-    the paper setup ``env`` was made from (:func:`smoothgym.setups.scoring_window`; None, every
-    step, for any other env)."""
+    """The number of steps to score per episode: ``window``, or with ``"auto"`` the env's
+    ``scoring_window`` (the paper's window, declared by the env class or a
+    :class:`~smoothgym.setups.PaperSetup` wrapper and found through the wrappers by
+    :func:`smoothgym.attributes.env_attr`; None, every step, for an env without one)."""
     if isinstance(window, str):
         if window != "auto":
             raise ValueError(
                 f"window must be a positive integer, None (every step) or 'auto', got {window!r}"
             )
-        from smoothgym.setups import scoring_window
-
-        spec = getattr(env, "spec", None)
-        if spec is None and hasattr(env, "get_attr"):  # a vector env of made sub-envs
-            spec = env_attr(env, "spec")
-        return None if spec is None else scoring_window(spec.id)
+        return validation.optional_positive_int(
+            env_attr(env, SCORING_WINDOW), f"the env's {SCORING_WINDOW}"
+        )
     return validation.optional_positive_int(window, "window")
 
 
 def resolve_dt(env: Any, dt: float | None, *, required: bool) -> float | None:
-    """The sampling period: the ``dt`` argument, else the env's ``dt`` (None if neither).
+    """The sampling period: the ``dt`` argument, else the env's ``dt`` (None if neither; found
+    through the wrappers: ``env.unwrapped.dt`` for SmoothGym's, Gymnasium's and Shimmy's envs).
 
     Only the high-frequency energy needs it (its cut-off is in Hz; Sm with FFT-bin frequencies
     does not depend on dt). With ``required`` and no dt, a clear ValueError: there is no silent

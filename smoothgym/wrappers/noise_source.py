@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from smoothgym import validation
-from smoothgym.wrappers.utils import env_attr
+from smoothgym.noise import NoiseLike, NoiseSpec
 
 __all__ = ["NOISE_STREAM_KEY", "NoiseSource"]
 
@@ -28,9 +28,10 @@ class NoiseSource:
     :attr:`rng`; :meth:`generator` makes the Generator ``reset(seed=s)`` installs.
 
     Args:
-        sigma: a number, one number per dimension of ``space``, or ``"paper"`` for ``env``'s
-            ``paper_obs_noise``.
-        env: the env that ``"paper"`` reads (``env.unwrapped``, or a vector env's sub-env).
+        sigma: a :class:`~smoothgym.noise.NoiseSpec` or what it takes: a number, one number
+            per dimension of ``space``, or ``"paper"`` for ``env``'s ``paper_obs_noise``.
+        env: the env whose ``paper_obs_noise`` ``"paper"`` reads (through its wrappers, or a
+            vector env's first sub-env: :func:`smoothgym.attributes.env_attr`).
         space: the (single) observation space: a floating-point Box.
         distribution: ``"uniform"`` or ``"gaussian"``.
         clip: clip noisy observations to the space's finite bounds.
@@ -39,7 +40,7 @@ class NoiseSource:
 
     def __init__(
         self,
-        sigma: Any,
+        sigma: NoiseLike,
         env: Any,
         space: spaces.Space,
         distribution: str = "uniform",
@@ -51,7 +52,10 @@ class NoiseSource:
                 "distribution must be 'uniform' (U(-sigma, sigma)) or 'gaussian' "
                 f"(N(0, sigma^2)), got {distribution!r}"
             )
-        self.sigma = _resolve_sigma(sigma, env, space)
+        #: The noise level as given (``"paper"`` unresolved), a NoiseSpec.
+        self.spec = NoiseSpec(sigma, "sigma")
+        #: The per-dimension sigma, of the observation's shape (read-only float64).
+        self.sigma = _resolve_sigma(self.spec, env, space)
         self.distribution = distribution
         self.dtype = space.dtype
         noise_dtype = np.float32 if np.dtype(space.dtype).itemsize <= 4 else np.float64
@@ -100,18 +104,10 @@ class NoiseSource:
         return noisy
 
 
-def _resolve_sigma(sigma: Any, env: Any, space: spaces.Space) -> np.ndarray:
-    """``sigma`` checked against a Box observation space, as a read-only array of its shape."""
-    if isinstance(sigma, str):
-        if sigma != "paper":
-            raise ValueError(f"sigma must be a number, a sequence or 'paper', got {sigma!r}")
-        paper = env_attr(env, "paper_obs_noise")
-        if paper is None:
-            raise ValueError(
-                f"sigma='paper' needs the env to define `paper_obs_noise`; "
-                f"{type(env.unwrapped).__name__} does not: pass a number or a sequence"
-            )
-        sigma = paper
+def _resolve_sigma(spec: NoiseSpec, env: Any, space: spaces.Space) -> np.ndarray:
+    """``spec`` (``"paper"`` resolved from ``env``) checked against a Box observation space,
+    as a read-only float64 array of its shape."""
+    spec = spec.resolve(env, "sigma")
     if not isinstance(space, spaces.Box):
         raise TypeError(
             f"ObservationNoise needs a Box observation space, got {type(space).__name__}: "
@@ -122,34 +118,11 @@ def _resolve_sigma(sigma: Any, env: Any, space: spaces.Space) -> np.ndarray:
             f"ObservationNoise needs a floating-point observation space, got dtype "
             f"{space.dtype}: cast it first (gymnasium.wrappers.DtypeObservation)"
         )
-    if np.iscomplexobj(sigma):
-        raise ValueError(f"sigma must be real, got {sigma!r}")
-    try:
-        arr = np.asarray(sigma, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise validation.ArgumentTypeError(
-            f"sigma must be a number or a sequence of numbers, got {sigma!r}"
-        ) from e
-    if not np.isfinite(arr).all():
-        raise ValueError(f"sigma must be finite, got {sigma!r}")
-    if (arr < 0).any():
-        raise ValueError(f"sigma must be >= 0, got {sigma!r}")
+    sigma = spec.per_dimension(space.shape, "sigma")
     largest = float(np.finfo(space.dtype).max)
-    if (arr > largest).any():
+    if (sigma > largest).any():
         raise ValueError(
             f"sigma must be finite in the observations' dtype {space.dtype} (at most "
-            f"{largest:.3g}), got {sigma!r}"
+            f"{largest:.3g}), got {spec.value!r}"
         )
-    shape = space.shape
-    size = int(np.prod(shape))
-    if arr.ndim == 0:
-        full = np.full(shape, float(arr))
-    elif arr.size == size and (arr.ndim == 1 or arr.shape == shape):
-        full = arr.reshape(shape).copy()
-    else:
-        raise ValueError(
-            f"sigma has {arr.size} values (shape {arr.shape}) but the observation has {size} "
-            f"dimensions (shape {shape}): pass a scalar or one value per dimension"
-        )
-    full.setflags(write=False)
-    return full
+    return sigma

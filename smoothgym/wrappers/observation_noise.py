@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium.core import ActType, ObsType
 from gymnasium.utils import RecordConstructorArgs
 
+from smoothgym.noise import NoiseLike, NoiseSpec
 from smoothgym.wrappers.noise_source import NoiseSource
 
 __all__ = ["ObservationNoise"]
@@ -46,8 +47,11 @@ class ObservationNoise(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordCo
     Args:
         env: an env with a floating-point Box observation space (flatten a Dict first with
             ``gymnasium.wrappers.FlattenObservation``).
-        sigma: the noise scale: a number, one number per observation dimension, or ``"paper"``
-            for ``env.unwrapped.paper_obs_noise`` (the paper's level for SmoothGym envs).
+        sigma: the noise scale, a :class:`~smoothgym.noise.NoiseSpec` or what it takes: a
+            number, one number per observation dimension, or ``"paper"`` for the env's
+            ``paper_obs_noise`` (the paper's level: a class attribute of SmoothGym's envs, an
+            attribute of :class:`~smoothgym.setups.PaperSetup` for the DMControl and Humanoid
+            setups; found through the wrappers).
         distribution: ``"uniform"`` (U(-sigma, sigma), the paper's) or ``"gaussian"``
             (N(0, sigma^2): sigma is the standard deviation).
         clip: clip noisy observations to the space's finite bounds.
@@ -56,12 +60,15 @@ class ObservationNoise(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordCo
     def __init__(
         self,
         env: gym.Env[ObsType, ActType],
-        sigma: float | Any,
+        sigma: NoiseLike,
         distribution: str = "uniform",
         clip: bool = True,
     ) -> None:
-        # Arrays are recorded as lists so specs compare cleanly when gym.make re-creates them.
+        # Arrays (and NoiseSpecs) are recorded as lists, floats or "paper", so specs compare
+        # cleanly when gym.make re-creates the env.
         recorded = sigma.tolist() if isinstance(sigma, np.ndarray) else sigma
+        if isinstance(recorded, NoiseSpec):
+            recorded = recorded.value
         RecordConstructorArgs.__init__(self, sigma=recorded, distribution=distribution, clip=clip)
         gym.Wrapper.__init__(self, env)
         #: The noise: sigma, distribution, clipping bounds and the Generator.
@@ -71,6 +78,11 @@ class ObservationNoise(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordCo
     def sigma(self) -> np.ndarray:
         """The per-dimension noise scale, shape of the observation (read-only)."""
         return self.noise.sigma
+
+    @property
+    def noise_spec(self) -> NoiseSpec:
+        """The noise level as given (``"paper"`` not resolved: :attr:`sigma` is its value)."""
+        return self.noise.spec
 
     @property
     def distribution(self) -> str:

@@ -9,6 +9,7 @@ from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import VectorEnv, VectorWrapper
 
 from smoothgym import validation
+from smoothgym.noise import NoiseLike, NoiseSpec
 from smoothgym.wrappers.noise_source import NoiseSource
 
 __all__ = ["ObservationNoise"]
@@ -19,10 +20,11 @@ class ObservationNoise(VectorWrapper, RecordConstructorArgs):
 
     Same arguments and semantics as :class:`smoothgym.wrappers.ObservationNoise` (sigma is
     checked against ``single_observation_space``; ``"paper"`` reads the env's
-    ``paper_obs_noise``). The noise of all sub-envs is drawn in one call from one Generator,
-    re-seeded by ``reset(seed=s)`` (an int, or the list of per-env seeds as entropy): the same
-    seed gives the same noise, but the stream is not the one a single env seeded ``s + i`` would
-    use (the distribution is the same). ``info["clean_obs"]`` holds the clean batch, with its
+    ``paper_obs_noise``, through its wrappers or from its first sub-env). The noise of all
+    sub-envs is drawn in one call from one Generator, re-seeded by ``reset(seed=s)`` (an int,
+    or the list of per-env seeds as entropy): the same seed gives the same noise, but the
+    stream is not the one a single env seeded ``s + i`` would use (the distribution is the
+    same). ``info["clean_obs"]`` holds the clean batch, with its
     mask ``info["_clean_obs"]`` (all True). With ``SAME_STEP`` autoreset the final
     observations in ``info["final_obs"]`` get noise too (the agent's view of the last state, as
     in the single env) and their clean values go to ``info["clean_final_obs"]`` (mask
@@ -32,12 +34,15 @@ class ObservationNoise(VectorWrapper, RecordConstructorArgs):
     def __init__(
         self,
         env: VectorEnv,
-        sigma: float | Any,
+        sigma: NoiseLike,
         distribution: str = "uniform",
         clip: bool = True,
     ) -> None:
-        # Arrays are recorded as lists so specs compare cleanly when gym.make re-creates them.
+        # Arrays (and NoiseSpecs) are recorded as lists, floats or "paper", so specs compare
+        # cleanly when gym.make re-creates the env.
         recorded = sigma.tolist() if isinstance(sigma, np.ndarray) else sigma
+        if isinstance(recorded, NoiseSpec):
+            recorded = recorded.value
         RecordConstructorArgs.__init__(self, sigma=recorded, distribution=distribution, clip=clip)
         VectorWrapper.__init__(self, env)
         #: The noise of all sub-envs: sigma, distribution, clipping bounds and the Generator.
@@ -50,6 +55,11 @@ class ObservationNoise(VectorWrapper, RecordConstructorArgs):
     def sigma(self) -> np.ndarray:
         """The per-dimension noise scale, shape of a single observation (read-only)."""
         return self.noise.sigma
+
+    @property
+    def noise_spec(self) -> NoiseSpec:
+        """The noise level as given (``"paper"`` not resolved: :attr:`sigma` is its value)."""
+        return self.noise.spec
 
     @property
     def distribution(self) -> str:
