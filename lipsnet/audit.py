@@ -194,13 +194,13 @@ def audit(
         raise ValueError("x must be a tensor of shape (batch >= 2, in_features)")
     if not bool(torch.isfinite(x).all()):
         raise ValueError("x contains NaN or inf")
-    n_pairs = check.positive_int("n_pairs", n_pairs)
-    n_bisect = check.positive_int("n_bisect", n_bisect)
-    bisect_steps = check.non_negative_int("bisect_steps", bisect_steps)
-    near_radius = check.positive_float("near_radius", near_radius)
-    rtol = check.non_negative_float("rtol", rtol)
+    n_pairs = check.positive_int(n_pairs, "n_pairs")
+    n_bisect = check.positive_int(n_bisect, "n_bisect")
+    bisect_steps = check.nonnegative_int(bisect_steps, "bisect_steps")
+    near_radius = check.positive_real(near_radius, "near_radius")
+    rtol = check.nonnegative_real(rtol, "rtol")
     if bound is not None:
-        bound = check.positive_float("bound", bound)
+        bound = check.positive_real(bound, "bound")
     gen = torch.Generator().manual_seed(seed)
     was_training = module.training
     module.eval()

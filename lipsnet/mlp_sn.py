@@ -57,19 +57,19 @@ class MLPSN(nn.Module):
         n_power_iterations: int = 1,
     ) -> None:
         super().__init__()
-        self.in_features = check.positive_int("in_features", in_features)
-        self.out_features = check.positive_int("out_features", out_features)
-        hidden = check.sizes("hidden_sizes", hidden_sizes)
+        self.in_features = check.positive_int(in_features, "in_features")
+        self.out_features = check.positive_int(out_features, "out_features")
+        hidden = check.sizes(hidden_sizes, "hidden_sizes")
         n_layers = len(hidden) + 1
         if isinstance(layer_norms, (int, float)):
-            norms = [check.positive_float("layer_norms", layer_norms)] * n_layers
+            norms = [check.positive_real(layer_norms, "layer_norms")] * n_layers
         else:
-            norms = [check.positive_float("layer_norms", c) for c in layer_norms]
+            norms = [check.positive_real(c, "layer_norms") for c in layer_norms]
         if len(norms) != n_layers:
             raise ValueError(
                 f"layer_norms must have {n_layers} entries (one per Linear), got {len(norms)}"
             )
-        check.positive_int("n_power_iterations", n_power_iterations)
+        check.positive_int(n_power_iterations, "n_power_iterations")
         self.layer_norms = tuple(norms)
         self.net = build_mlp(in_features, out_features, hidden, activation)
         act_lip = 1.0

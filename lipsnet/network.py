@@ -124,15 +124,15 @@ class LipsNet(nn.Module):
         fused_backward: bool | None = None,
     ) -> None:
         super().__init__()
-        self.in_features = check.positive_int("in_features", in_features)
-        self.out_features = check.positive_int("out_features", out_features)
-        hidden = check.sizes("hidden_sizes", hidden_sizes)
-        k_hidden = check.sizes("k_hidden_sizes", k_hidden_sizes)
-        self.k_init = check.positive_float("k_init", k_init)
-        self.eps = check.positive_float("eps", eps)
-        self.penalty = check.non_negative_float("penalty", penalty)
-        self.norm = check.one_of("norm", norm, _NORMS)
-        self.jacobian_method = check.one_of("jacobian", jacobian, _JACOBIAN_METHODS)
+        self.in_features = check.positive_int(in_features, "in_features")
+        self.out_features = check.positive_int(out_features, "out_features")
+        hidden = check.sizes(hidden_sizes, "hidden_sizes")
+        k_hidden = check.sizes(k_hidden_sizes, "k_hidden_sizes")
+        self.k_init = check.positive_real(k_init, "k_init")
+        self.eps = check.positive_real(eps, "eps")
+        self.penalty = check.nonnegative_real(penalty, "penalty")
+        self.norm = check.one_of(norm, "norm", _NORMS)
+        self.jacobian_method = check.one_of(jacobian, "jacobian", _JACOBIAN_METHODS)
         self.local = bool(local)
         self.auto_penalty = bool(auto_penalty)
         self.fused_backward = (
@@ -433,8 +433,8 @@ class LipsNet(nn.Module):
         The paper trains K slower than f (e.g. 1e-3 vs 1e-5 for TD3 on DMControl):
         ``torch.optim.Adam(net.param_groups(1e-3, 1e-5))``.
         """
-        lr_f = check.positive_float("lr_f", lr_f)
-        lr_k = check.positive_float("lr_k", lr_k)
+        lr_f = check.positive_real(lr_f, "lr_f")
+        lr_k = check.positive_real(lr_k, "lr_k")
         return [
             {"params": list(self.f.parameters()), "lr": lr_f, "name": "f"},
             {"params": self.k_parameters(), "lr": lr_k, "name": "k"},

@@ -84,53 +84,55 @@ def test_kinds_and_exact_types() -> None:
 # ---------------------------------------------------------------------------- lipsnet.validation
 @pytest.mark.parametrize("value", [1, 7, np.int64(3), np.uint8(2)])
 def test_positive_int_accepts_integers(value) -> None:
-    out = check.positive_int("n", value)
+    out = check.positive_int(value, "n")
     assert out == int(value) and type(out) is int
 
 
 @pytest.mark.parametrize("value", [0, -1, True, 2.0, 2.5, "3", None, np.float64(3)])
 def test_positive_int_rejects(value) -> None:
     with pytest.raises(ValueError, match="n must be a positive int"):
-        check.positive_int("n", value)
+        check.positive_int(value, "n")
 
 
 def test_non_negative_int() -> None:
-    assert check.non_negative_int("steps", 0) == 0
+    assert check.nonnegative_int(0, "steps") == 0
     with pytest.raises(ValueError, match="steps must be a non-negative int"):
-        check.non_negative_int("steps", -1)
+        check.nonnegative_int(-1, "steps")
 
 
 def test_sizes() -> None:
-    assert check.sizes("hidden", [64, np.int32(32)]) == (64, 32)
-    assert check.sizes("hidden", ()) == ()
+    assert check.sizes([64, np.int32(32)], "hidden") == (64, 32)
+    assert check.sizes((), "hidden") == ()
     for bad in ("64", 64, None):
         with pytest.raises(TypeError, match="hidden must be a sequence of ints"):
-            check.sizes("hidden", bad)
+            check.sizes(bad, "hidden")
     for bad in ((64, 0), (64, 2.5), (True,)):
         with pytest.raises(ValueError, match="hidden must contain positive ints"):
-            check.sizes("hidden", bad)
+            check.sizes(bad, "hidden")
 
 
 @pytest.mark.parametrize(
-    ("fn", "ok", "bad_values"),
+    ("fn", "ok", "bad_values", "what"),
     [
-        (check.positive_float, [1e-300, 3, np.float32(2.0)], [0.0, -1.0, math.inf, math.nan]),
-        (check.non_negative_float, [0.0, 0, 5.5], [-1e-9, math.inf, math.nan]),
+        (check.positive_real, [1e-300, 3, np.float32(2.0)], [0.0, -1.0, math.inf, math.nan],
+         "a positive finite number"),
+        (check.nonnegative_real, [0.0, 0, 5.5], [-1e-9, math.inf, math.nan],
+         "a finite number >= 0"),
     ],
 )
-def test_real_checks(fn, ok, bad_values) -> None:
+def test_real_checks(fn, ok, bad_values, what) -> None:
     for v in ok:
-        out = fn("x", v)
+        out = fn(v, "x")
         assert type(out) is float and out == float(v)
     for v in bad_values:
-        with pytest.raises(ValueError, match="x must be finite and"):
-            fn("x", v)
+        with pytest.raises(ValueError, match=f"x must be {what}"):
+            fn(v, "x")
     for v in ("a", "0.5", None, True, [1.0], functools.partial(int)):
-        with pytest.raises(TypeError, match="x must be a real number"):
-            fn("x", v)
+        with pytest.raises(TypeError, match=f"x must be {what}"):
+            fn(v, "x")
 
 
 def test_one_of() -> None:
-    assert check.one_of("norm", "fro", ("fro", "spectral")) == "fro"
+    assert check.one_of("fro", "norm", ("fro", "spectral")) == "fro"
     with pytest.raises(ValueError, match="norm must be one of"):
-        check.one_of("norm", "l1", ("fro", "spectral"))
+        check.one_of("l1", "norm", ("fro", "spectral"))

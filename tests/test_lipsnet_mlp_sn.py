@@ -60,7 +60,7 @@ def test_eval_mode_freezes_weights() -> None:
     ("kwargs", "exc", "match"),
     [
         ({"layer_norms": (1.0, 1.0)}, ValueError, "3 entries"),
-        ({"layer_norms": (1.0, 0.0, 1.0)}, ValueError, "> 0"),
+        ({"layer_norms": (1.0, 0.0, 1.0)}, ValueError, "positive finite"),
         ({"layer_norms": (1.0, math.inf, 1.0)}, ValueError, "finite"),
         ({"activation": nn.SiLU}, ValueError, "Lipschitz"),
         ({"activation": nn.Dropout}, ValueError, "random"),

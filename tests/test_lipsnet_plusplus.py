@@ -124,9 +124,9 @@ def test_arguments_checked_as_every_lipsnet_class_checks_them() -> None:
     with pytest.raises(TypeError, match="hidden_sizes must be a sequence"):
         LipsNetPlusPlus(2, 1, history=4, hidden_sizes=64)
     for name in ("filter_penalty", "jacobian_penalty", "kernel_scale"):
-        with pytest.raises(TypeError, match=f"{name} must be a real number"):
+        with pytest.raises(TypeError, match=f"{name} must be a finite number >= 0"):
             LipsNetPlusPlus(2, 1, history=4, **{name: "0.1"})
-        with pytest.raises(ValueError, match=f"{name} must be finite and >= 0"):
+        with pytest.raises(ValueError, match=f"{name} must be a finite number >= 0"):
             LipsNetPlusPlus(2, 1, history=4, **{name: float("nan")})
     with pytest.raises(ValueError, match="obs_dim must be a positive int"):
         LipsNetPlusPlus(True, 1)

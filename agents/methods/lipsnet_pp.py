@@ -60,7 +60,7 @@ class LipsNetPP(SmoothingMethod):
         for key in ("filter_penalty", "jacobian_penalty", "kernel_scale"):
             setattr(self, key, validation.nonnegative_real(getattr(self, key), arg(self.name, key)))
         try:
-            self.hidden_sizes = lipsnet_validation.sizes("hidden_sizes", self.hidden_sizes)
+            self.hidden_sizes = lipsnet_validation.sizes(self.hidden_sizes, "hidden_sizes")
             LipsNetPlusPlus(1, 1, **self._net_options())  # checks activation, fft, sizes
         except (TypeError, ValueError) as e:
             raise ValueError(f"method 'lipsnet++': {e}") from None
