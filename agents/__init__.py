@@ -24,20 +24,20 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.algorithms.actors import (
+from agents.algorithms.buffer import ReplayBuffer
+from agents.algorithms.envs import make_env
+from agents.algorithms.infadp import INFADP, INFADPConfig
+from agents.algorithms.mpc import MPC, MPCConfig
+from agents.algorithms.spil import SPIL, SPILConfig
+from agents.algorithms.td3 import TD3, TD3Config, td_target
+from agents.networks.actors import (
     ActorFactory,
     actor_names,
     make_actor,
     register_actor,
     resolve_actor_options,
 )
-from agents.algorithms.buffer import ReplayBuffer
-from agents.algorithms.envs import make_env
-from agents.algorithms.infadp import INFADP, INFADPConfig
-from agents.algorithms.mpc import MPC, MPCConfig
-from agents.algorithms.networks import TwinCritic
-from agents.algorithms.spil import SPIL, SPILConfig
-from agents.algorithms.td3 import TD3, TD3Config, td_target
+from agents.networks.critics import TwinCritic
 from agents.runs.presets import PRESETS, preset_options
 
 #: The run API, imported when first used (it imports the evaluation and export code).

@@ -5,7 +5,7 @@
 
 A thin shell over the run API (:mod:`agents.runs`): the flags are the run options
 (:mod:`agents.runs.options`, one per :class:`~agents.runs.config.RunConfig` field, algorithm
-config field and actor option), resolved by :func:`~agents.runs.config.make_run_config`
+config field and actor option), resolved by :func:`~agents.runs.config.resolve_options`
 (defaults < the env's paper preset < ``--config FILE`` < the flags given), then trained by
 :func:`~agents.runs.lifecycle.train_run`, or continued by
 :func:`~agents.runs.lifecycle.resume_run` with ``--resume OUT``. Prints return and fluctuation
@@ -27,10 +27,10 @@ from pathlib import Path
 from typing import Any
 
 import agents.methods  # noqa: F401  (registers the built-in smoothing methods)
-from agents.algorithms.actors import actor_names
 from agents.algorithms.envs import describe_scoring
 from agents.methods import method_class, method_names
-from agents.runs.config import make_run_config
+from agents.networks.actors import actor_names
+from agents.runs.config import resolve_options
 from agents.runs.evaluate import format_table, noise_label
 from agents.runs.lifecycle import resume_run, train_run
 from agents.runs.options import add_run_arguments, canonical_cli_options, read_config_file
@@ -134,7 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             out = given.pop("out", None)
             overwrite = bool(given.pop("overwrite", False))
-            result = train_run(make_run_config(given), out, overwrite=overwrite, **process)
+            result = train_run(resolve_options(given), out, overwrite=overwrite, **process)
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except KeyError as exc:  # a run configuration without a required entry

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from agents.algorithms import config_fields
 from agents.algorithms.envs import make_env
 from agents.algorithms.infadp import INFADP, INFADPConfig
 from agents.algorithms.spil import SPIL, SPILConfig
@@ -21,7 +22,6 @@ from agents.evaluate import main as evaluate_main
 from agents.runs.checkpoint import CHECKPOINT_FORMAT, load_file
 from agents.runs.config import RunConfig
 from agents.runs.evaluate import load_policy
-from agents.runs.options import algo_fields
 from agents.train import build_parser
 from agents.train import main as train_main
 
@@ -159,7 +159,7 @@ def test_every_config_field_is_one_flag_with_its_defaults() -> None:
         d = cls()
         for name in (f.name for f in fields(cls)):
             assert name in by_dest, name
-            assert algo_fields()[name][algo] == getattr(d, name)
+            assert config_fields()[name][algo] == getattr(d, name)
     assert by_dest["rollout_obs"].choices == ("stored", "clean")
     helps = {a.dest: a.help for a in parser._actions}
     assert "env's action units for infadp and spil" in helps["exploration_noise"]

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 import torch
 
-from agents.algorithms.actors import make_actor
 from agents.evaluate import main as evaluate_main
+from agents.networks.actors import make_actor
 from agents.runs.checkpoint import CHECKPOINT_FORMAT, load_file
 from agents.runs.logger import CSV_COLUMNS
 from agents.train import main as train_main

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from torch import nn
 
 from agents import TD3, ReplayBuffer, TD3Config, TwinCritic, make_actor, register_actor, td_target
-from agents.algorithms.actors import actor_names, resolve_actor_options
 from agents.algorithms.envs import make_env
+from agents.networks.actors import actor_names, resolve_actor_options
 
 SMALL = dict(random_steps=20, learning_starts=20, batch_size=8, train_freq=10,
              gradient_steps=10, buffer_size=500, critic_hidden_sizes=(8, 8))

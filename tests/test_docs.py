@@ -159,15 +159,15 @@ def _isolated_registries() -> Iterator[None]:
 
     env_ids = set(gym.registry)
     actors = None
-    if "agents.algorithms.actors" in sys.modules:
-        actors = dict(sys.modules["agents.algorithms.actors"]._REGISTRY)
+    if "agents.networks.actors" in sys.modules:
+        actors = dict(sys.modules["agents.networks.actors"]._REGISTRY)
     try:
         yield
     finally:
         for env_id in set(gym.registry) - env_ids:
             del gym.registry[env_id]
         if actors is not None:
-            registry = sys.modules["agents.algorithms.actors"]._REGISTRY
+            registry = sys.modules["agents.networks.actors"]._REGISTRY
             registry.clear()
             registry.update(actors)
 

@@ -260,22 +260,11 @@ def test_the_checker_finds_a_cycle_and_names_its_modules():
 # -------------------------------------------------------------------------------- the packages
 
 
-@pytest.mark.parametrize("package", ["smoothgym", "lipsnet"])
+@pytest.mark.parametrize("package", ["smoothgym", "lipsnet", "agents"])
 def test_no_import_cycle(graph, package):
     modules, _, edges = graph
     cycles = find_cycles(edges, package)
     assert not cycles, f"import cycles in {package}:\n{describe(cycles, modules)}"
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="the method registry: agents/methods/__init__.py imports its submodules, which "
-    "import agents.methods (register, Method) back",
-)
-def test_no_import_cycle_in_agents(graph):
-    modules, _, edges = graph
-    cycles = find_cycles(edges, "agents")
-    assert not cycles, f"import cycles in agents:\n{describe(cycles, modules)}"
 
 
 @pytest.mark.parametrize(
@@ -311,11 +300,45 @@ def test_module_level_imports_are_the_declared_dependencies(graph, package):
     assert not bad, "\n".join(bad)
 
 
-def test_the_agents_cycle_is_the_method_registry(graph):
-    """What the xfail above names: the cycles in agents all run through agents.methods."""
-    _, _, edges = graph
-    cycles = find_cycles(edges, "agents")
-    assert cycles and all("agents.methods" in cycle for cycle in cycles)
+#: The rooms of agents, lowest first: a room imports only rooms below it (and itself).
+AGENTS_LAYERS = ("agents.utils", "agents.networks", "agents.methods", "agents.algorithms",
+                 "agents.runs", "agents.sweep", "agents.analysis")
+#: The command lines: nothing in the package imports them (they are its top).
+AGENTS_COMMANDS = ("agents.train", "agents.evaluate", "agents.export", "agents.report",
+                   "agents.__main__")
+
+
+def _room(module: str) -> str | None:
+    return next((room for room in AGENTS_LAYERS
+                 if module == room or module.startswith(room + ".")), None)
+
+
+def test_agents_rooms_import_downward_only(graph):
+    """networks < methods < algorithms < runs < sweep < analysis, the command lines on top: a
+    room never imports a room above it or a command line (module level and inside functions)."""
+    modules, imports, _ = graph
+    bad = []
+    for imp in imports:
+        if not imp.source.startswith("agents.") or not imp.target.startswith("agents"):
+            continue
+        source, target = _room(imp.source), _room(imp.target)
+        upward = (source is not None and target is not None and
+                  AGENTS_LAYERS.index(target) > AGENTS_LAYERS.index(source))
+        command = imp.target in AGENTS_COMMANDS and imp.source != "agents.__main__"
+        if upward or command:
+            bad.append(f"{modules[imp.source].relative_to(REPO)}:{imp.line} imports "
+                       f"{imp.target}")
+    assert not bad, "\n".join(bad)
+
+
+def test_agents_has_its_rooms_and_no_long_file():
+    """The folder shows the architecture; no module is over 600 lines."""
+    root = REPO / "agents"
+    for room in ("networks", "methods", "algorithms", "runs", "sweep", "analysis"):
+        assert (root / room / "__init__.py").is_file(), room
+    long = {str(p.relative_to(REPO)): n for p in root.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 600}
+    assert not long, long
 
 
 def test_the_dynamics_know_no_env(graph):

@@ -192,7 +192,7 @@ def test_original_initialisation_and_softplus_k() -> None:
     original_init_(seq)
     assert seq[0].weight.std().item() == pytest.approx(math.sqrt(2 / 256), rel=0.05)
     assert seq[2].weight.std().item() == pytest.approx(math.sqrt(2 / 512), rel=0.05)
-    from agents.algorithms.actors import make_actor
+    from agents.networks.actors import make_actor
 
     g = make_actor("lipsnet-g-env", 2, 1, {"k_init": 1.0, "k_init_softplus": True})
     k0 = g.lipschitz(torch.zeros(1, 2)).detach().item()

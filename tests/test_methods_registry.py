@@ -97,7 +97,7 @@ def test_lipsnet_pp_history_wrappers_and_actor() -> None:
 
 
 def test_actor_methods_build_the_registered_actors() -> None:
-    from agents.algorithms.actors import actor_spec
+    from agents.networks.actors import actor_spec
 
     torch.manual_seed(0)
     actor = make_method("lipsnet-l", {"k_init": 5.0}).make_actor(3, 2, torch.nn.Identity())

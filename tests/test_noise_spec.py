@@ -46,7 +46,7 @@ def test_label_is_the_table_and_json_key(value, label):
 
 
 def test_labels_are_those_of_the_agents_tables():
-    from agents.evaluate import noise_label
+    from agents.runs.evaluate import noise_label
 
     for value in (None, 0.0, 0.01, 0.002, 1e-5, 0.123456789, "paper", [0.1, 0.2], (0.0, 2)):
         assert NoiseSpec(value).label == noise_label(value), value

@@ -13,10 +13,10 @@ import pytest
 import torch
 
 import agents.analysis.paper_figures as pf
-from agents.algorithms.actors import make_actor
 from agents.algorithms.envs import make_env
 from agents.analysis import stats
 from agents.analysis.report import load_sweep
+from agents.networks.actors import make_actor
 from agents.runs.evaluate import ActorPolicy, load_policy
 from agents.train import main as train_main
 from smoothgym.dynamics.vehicle import PARAMS, reference_y

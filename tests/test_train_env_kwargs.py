@@ -16,7 +16,8 @@ import tomllib
 import agents.runs.evaluate as evaluate
 import agents.sweep as sweep
 from agents.evaluate import main as evaluate_main
-from agents.runs.config import RunConfig, make_run_config
+from agents.runs import make_run_config
+from agents.runs.config import RunConfig
 from agents.train import main as train_main
 
 DI = "SmoothGym/DoubleIntegrator-v0"

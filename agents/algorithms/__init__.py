@@ -18,9 +18,10 @@ Adding an algorithm is one entry here.
 from __future__ import annotations
 
 import importlib
-from typing import NamedTuple
+from dataclasses import fields
+from typing import Any, NamedTuple
 
-__all__ = ["ALGORITHMS", "Algorithm"]
+__all__ = ["ALGORITHMS", "Algorithm", "config_fields"]
 
 
 class Algorithm(NamedTuple):
@@ -42,3 +43,14 @@ ALGORITHMS: dict[str, Algorithm] = {
     "infadp": Algorithm("agents.algorithms.infadp", "INFADP", "INFADPConfig"),
     "spil": Algorithm("agents.algorithms.spil", "SPIL", "SPILConfig"),
 }
+
+
+def config_fields() -> dict[str, dict[str, Any]]:
+    """Every algorithm-config field -> {algorithm whose config has it: its default there}
+    (a name several configs share is one field: one flag of ``python -m agents.train``)."""
+    out: dict[str, dict[str, Any]] = {}
+    for algo, spec in ALGORITHMS.items():
+        defaults = spec.classes()[1]()
+        for f in fields(defaults):
+            out.setdefault(f.name, {})[algo] = getattr(defaults, f.name)
+    return out

@@ -25,11 +25,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import DtypeObservation, FlattenObservation, RescaleAction
 
-#: ``--obs-noise`` accepts a number, a per-dimension list, or this word (the env's
-#: ``paper_obs_noise``, defined by the SmoothGym envs and paper setups).
-PAPER_NOISE = "paper"
-
-NoiseSpec = float | Sequence[float] | str | None
+from smoothgym.noise import NoiseLike, NoiseSpec
 
 
 def _import_env_packages(env_id: str) -> None:
@@ -45,29 +41,8 @@ def _import_env_packages(env_id: str) -> None:
             ) from exc
 
 
-def check_noise(obs_noise: NoiseSpec) -> NoiseSpec:
-    """Validate an observation-noise spec early (a non-negative finite scale, list or 'paper')."""
-    if obs_noise is None or isinstance(obs_noise, str):
-        if isinstance(obs_noise, str) and obs_noise != PAPER_NOISE:
-            raise ValueError(f"obs_noise must be a number, a list or {PAPER_NOISE!r}, "
-                             f"got {obs_noise!r}")
-        return obs_noise
-    values = np.atleast_1d(np.asarray(obs_noise, dtype=np.float64))
-    if values.ndim != 1 or not np.all(np.isfinite(values)) or np.any(values < 0):
-        raise ValueError(f"obs_noise must be finite and non-negative, got {obs_noise!r}")
-    return float(values[0]) if np.ndim(obs_noise) == 0 else [float(v) for v in values]
-
-
-def _noise_is_zero(obs_noise: NoiseSpec) -> bool:
-    if obs_noise is None:
-        return True
-    if isinstance(obs_noise, str):
-        return False
-    return bool(np.all(np.asarray(obs_noise, dtype=np.float64) == 0.0))
-
-
 def make_env(
-    env_id: str, obs_noise: NoiseSpec = None, *, record_fluctuation: bool = True,
+    env_id: str, obs_noise: NoiseLike = None, *, record_fluctuation: bool = True,
     make_kwargs: dict[str, Any] | None = None, score_all_steps: bool = False,
 ) -> gym.Env:
     """``gym.make(env_id)`` plus the observation / noise / smoothness wrappers (see module doc).
@@ -79,7 +54,7 @@ def make_env(
     """
     if not isinstance(env_id, str) or not env_id:
         raise ValueError(f"env id must be a non-empty string, got {env_id!r}")
-    obs_noise = check_noise(obs_noise)
+    noise = NoiseSpec(obs_noise, "obs_noise")
     _import_env_packages(env_id)
     try:
         env = gym.make(env_id, **dict(make_kwargs or {}))
@@ -91,10 +66,10 @@ def make_env(
         ) from None
     check_action_space(env, env_id)
     env = float_observations(env)
-    if not _noise_is_zero(obs_noise):
+    if not noise.is_zero:
         from smoothgym.wrappers import ObservationNoise
 
-        env = ObservationNoise(env, obs_noise)  # "paper": the env's paper_obs_noise
+        env = ObservationNoise(env, noise)  # "paper": the env's paper_obs_noise
     if record_fluctuation:
         env = record_smoothness(env, None if score_all_steps else scoring_window(env_id))
     return env

@@ -38,7 +38,9 @@ class INFADPConfig(ModelBasedConfig):
 
     alternate_updates: bool = False  # the original: value and policy steps on alternate updates
 
-    _BOOLS: ClassVar[tuple[str, ...]] = (*ModelBasedConfig._BOOLS, "alternate_updates")
+    FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
+        **ModelBasedConfig.FIELD_CHECKS,
+        "bool": (*ModelBasedConfig.FIELD_CHECKS["bool"], "alternate_updates")}
 
 
 class INFADP(ModelBasedAgent):

@@ -55,10 +55,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.algorithms.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
 from agents.algorithms.envs import check_action_space, float_observations, normalised_actions
 from agents.algorithms.off_policy import LR_SCHEDULES, OffPolicyAgent, OffPolicyConfig, pickle_env
+from agents.networks.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
 from agents.utils import jsonable
+from smoothgym import validation
 
 ROLLOUT_OBS = ("stored", "clean")
 
@@ -89,46 +90,22 @@ class ModelBasedConfig(OffPolicyConfig):
     lr_schedule: str = "constant"  # or "linear": every rate decays over the run (module doc)
     lr_final_fraction: float = 0.02  # "linear": the final rate as a fraction of the first
 
-    _POSITIVE_INTS: ClassVar[tuple[str, ...]] = (
-        "buffer_size", "batch_size", "train_freq", "prediction_steps")
-    _NON_NEGATIVE_INTS: ClassVar[tuple[str, ...]] = (
-        "learning_starts", "random_steps", "gradient_steps")
-    _UNIT_FLOATS: ClassVar[tuple[str, ...]] = ("gamma", "tau", "lr_final_fraction")
-    _POSITIVE_FLOATS: ClassVar[tuple[str, ...]] = ("actor_lr", "k_lr", "critic_lr")
-    _NON_NEGATIVE_FLOATS: ClassVar[tuple[str, ...]] = ("exploration_noise",)
-    _BOOLS: ClassVar[tuple[str, ...]] = ("rollout_clip",)  # subclasses add theirs
+    FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "positive_int": ("buffer_size", "batch_size", "train_freq", "prediction_steps"),
+        "nonnegative_int": ("learning_starts", "random_steps", "gradient_steps"),
+        "unit_interval": ("gamma", "tau", "lr_final_fraction"),
+        "positive_real": ("actor_lr", "k_lr", "critic_lr"),
+        "nonnegative_real": ("exploration_noise",),
+        "bool": ("rollout_clip",),  # subclasses add theirs
+        "sizes": ("critic_hidden_sizes",),
+    }
 
     def __post_init__(self) -> None:
-        try:
-            self.critic_hidden_sizes = tuple(int(s) for s in self.critic_hidden_sizes)
-        except (TypeError, ValueError):
-            raise ValueError(f"critic_hidden_sizes must be a sequence of positive integers, "
-                             f"got {self.critic_hidden_sizes!r}") from None
         self.validate()
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
-        for name in self._POSITIVE_INTS + self._NON_NEGATIVE_INTS:
-            value = getattr(self, name)
-            low = 1 if name in self._POSITIVE_INTS else 0
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise ValueError(f"{name} must be an integer, got {value!r}")
-            if value < low:
-                raise ValueError(f"{name} must be >= {low}, got {value}")
-        for name in self._UNIT_FLOATS + self._POSITIVE_FLOATS + self._NON_NEGATIVE_FLOATS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                    not math.isfinite(value):
-                raise ValueError(f"{name} must be a finite number, got {value!r}")
-            if name in self._UNIT_FLOATS and not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-            if name in self._POSITIVE_FLOATS and value <= 0:
-                raise ValueError(f"{name} must be > 0, got {value!r}")
-            if name in self._NON_NEGATIVE_FLOATS and value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
-        for name in self._BOOLS:
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        self._check_fields()
         self._validate_loop_fields()
         if self.rollout_obs not in ROLLOUT_OBS:
             raise ValueError(f"rollout_obs must be one of {ROLLOUT_OBS}, got "
@@ -362,8 +339,7 @@ class ModelBasedAgent(OffPolicyAgent):
         if not isinstance(self.config, self.config_class):
             raise TypeError(f"config must be a {self.config_class.__name__}, got "
                             f"{type(self.config).__name__}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        seed = validation.nonnegative_int(seed, "seed")
         self.action_space = check_action_space(env, getattr(env.spec, "id", "env"))
         if model is None:
             from smoothgym.dynamics.models import model_for_env

@@ -16,12 +16,13 @@ shifted by one step. ``benchmarks/mpc_vehicle.py`` measures how close this gets 
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import torch
+
+from smoothgym import validation
 
 
 @dataclass
@@ -34,16 +35,11 @@ class MPCConfig:
     warm_start: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "iterations"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        w = self.constraint_weight
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) \
-                or w < 0:
-            raise ValueError(f"constraint_weight must be finite and >= 0, got {w!r}")
-        if not isinstance(self.warm_start, bool):
-            raise ValueError(f"warm_start must be a bool, got {self.warm_start!r}")
+        self.horizon = validation.positive_int(self.horizon, "horizon")
+        self.iterations = validation.positive_int(self.iterations, "iterations")
+        self.constraint_weight = validation.nonnegative_real(self.constraint_weight,
+                                                             "constraint_weight")
+        self.warm_start = validation.boolean(self.warm_start, "warm_start")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

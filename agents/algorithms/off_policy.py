@@ -46,15 +46,15 @@ import contextlib
 import pickle
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, fields
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
-from agents.algorithms.actors import DeterministicActing
 from agents.algorithms.envs import normalised_actions
+from smoothgym import validation
 
 LR_SCHEDULES = ("constant", "linear")
 
@@ -90,6 +90,25 @@ class OffPolicyConfig:
     learning_starts: int
     critic_hidden_sizes: tuple[int, ...]
 
+    #: check -> the fields it applies to (a subclass lists its own); each check is
+    #: ``smoothgym.validation``'s, which names the field and returns the canonical value.
+    FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {}
+    _CHECKS: ClassVar[dict[str, Callable[[Any, str], Any]]] = {
+        "positive_int": validation.positive_int,
+        "nonnegative_int": validation.nonnegative_int,
+        "unit_interval": lambda v, n: validation.real_in_closed_interval(v, n, 0.0, 1.0),
+        "positive_real": validation.positive_real,
+        "nonnegative_real": validation.nonnegative_real,
+        "bool": validation.boolean,
+        "sizes": validation.sizes,
+    }
+
+    def _check_fields(self) -> None:
+        """Apply :attr:`FIELD_CHECKS` (ValueError naming the first bad field)."""
+        for check, names in self.FIELD_CHECKS.items():
+            for name in names:
+                setattr(self, name, self._CHECKS[check](getattr(self, name), name))
+
     def _validate_loop_fields(self) -> None:
         """ValueError unless updates can start and the critic has a shape (after the
         per-field type checks of the subclass's ``validate``)."""
@@ -122,6 +141,35 @@ def scheduled_lr(initial: float, schedule: str, final_fraction: float, progress:
     if schedule == "linear":
         return initial * (1.0 - (1.0 - final_fraction) * min(max(progress, 0.0), 1.0))
     raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+
+
+class DeterministicActing:
+    """``policy`` / ``predict`` for an agent with ``actor``, ``action_space`` and ``_act(obs)``.
+
+    Shared by TD3 and the model-based agents: both act in normalised units [-1, 1] and map them
+    affinely onto the env's bounds, as ``RescaleAction`` does.
+    """
+
+    actor: nn.Module
+    action_space: Any
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - agents define it
+        raise NotImplementedError
+
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action in normalised units [-1, 1] for one observation (eval mode)."""
+        was_training = self.actor.training
+        self.actor.eval()
+        try:
+            return self._act(np.asarray(obs, dtype=np.float32)).copy()
+        finally:
+            self.actor.train(was_training)
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action in the env's own units (what ``RescaleAction`` would send)."""
+        space = self.action_space
+        a = self.policy(np.asarray(obs, dtype=np.float32))
+        return (space.low + (a + 1.0) * 0.5 * (space.high - space.low)).astype(space.dtype)
 
 
 class OffPolicyAgent(DeterministicActing):
@@ -284,8 +332,7 @@ class OffPolicyAgent(DeterministicActing):
         total every time and pause with the callback, since ``learn(next_evaluation_step)``
         would decay a linear schedule to its final rate before every evaluation.
         """
-        if isinstance(total_steps, bool) or int(total_steps) < 0:
-            raise ValueError(f"total_steps must be >= 0, got {total_steps}")
+        total_steps = validation.nonnegative_int(total_steps, "total_steps")
         while self.global_step < total_steps:
             finished = self.iteration(int(total_steps))
             if callback is not None and callback(self, finished) is False:

@@ -29,7 +29,6 @@ before each step (x_0 .. x_{n-1}) and the policy objective has no terminal value
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -63,22 +62,18 @@ class SPILConfig(ModelBasedConfig):
     indicator_tau: float = 0.07
     policy_bootstrap: bool = False  # add w_r gamma^n V'(x_n) to the policy objective
 
-    _BOOLS: ClassVar[tuple[str, ...]] = (*ModelBasedConfig._BOOLS, "policy_bootstrap")
+    FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
+        **ModelBasedConfig.FIELD_CHECKS,
+        "unit_interval": (*ModelBasedConfig.FIELD_CHECKS["unit_interval"], "chance_threshold"),
+        "nonnegative_real": (*ModelBasedConfig.FIELD_CHECKS["nonnegative_real"], "kp", "ki",
+                             "kd", "separation_low", "separation_scale", "separation_high",
+                             "integral_max", "multiplier_max", "indicator_m1",
+                             "indicator_m2_factor"),
+        "positive_real": (*ModelBasedConfig.FIELD_CHECKS["positive_real"], "indicator_tau"),
+        "bool": (*ModelBasedConfig.FIELD_CHECKS["bool"], "policy_bootstrap")}
 
     def validate(self) -> None:
         super().validate()
-        for name in ("chance_threshold",):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        for name in ("kp", "ki", "kd", "separation_low", "separation_scale", "separation_high",
-                     "integral_max", "multiplier_max", "indicator_m1", "indicator_m2_factor"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                    not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        if not (isinstance(self.indicator_tau, (int, float)) and self.indicator_tau > 0):
-            raise ValueError(f"indicator_tau must be > 0, got {self.indicator_tau!r}")
         if self.separation_low > self.separation_high:
             raise ValueError(f"separation_low ({self.separation_low}) must not exceed "
                              f"separation_high ({self.separation_high})")

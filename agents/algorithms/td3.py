@@ -34,16 +34,14 @@ weight gradients that nobody uses), fused Adam, and one ``_foreach_lerp_`` for a
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.algorithms.actors import ActorFactory, build_actor, resolve_actor_options
 from agents.algorithms.buffer import ReplayBuffer
 from agents.algorithms.envs import (
     apply_methods,
@@ -52,11 +50,13 @@ from agents.algorithms.envs import (
     float_observations,
     normalised_actions,
 )
-from agents.algorithms.networks import TwinCritic
 from agents.algorithms.off_policy import OffPolicyAgent, OffPolicyConfig, pickle_env
 from agents.methods.base import SmoothingMethod, UpdateContext
 from agents.methods.registry import method_records
+from agents.networks.actors import ActorFactory, build_actor, resolve_actor_options
+from agents.networks.critics import TwinCritic
 from agents.utils import jsonable
+from smoothgym import validation
 
 
 @dataclass
@@ -81,32 +81,20 @@ class TD3Config(OffPolicyConfig):
     critic_hidden_sizes: tuple[int, ...] = (64, 64)  # ReLU
 
     def __post_init__(self) -> None:
-        self.critic_hidden_sizes = tuple(int(s) for s in self.critic_hidden_sizes)
         self.validate()
+
+    FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "positive_int": ("buffer_size", "batch_size", "policy_delay", "train_freq"),
+        "nonnegative_int": ("learning_starts", "random_steps", "gradient_steps"),
+        "unit_interval": ("gamma", "tau"),
+        "nonnegative_real": ("target_noise", "target_noise_clip", "exploration_noise"),
+        "positive_real": ("actor_lr", "k_lr", "critic_lr"),
+        "sizes": ("critic_hidden_sizes",),
+    }
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
-        positive_ints = ("buffer_size", "batch_size", "policy_delay", "train_freq")
-        non_negative_ints = ("learning_starts", "random_steps", "gradient_steps")
-        for name in positive_ints + non_negative_ints:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise ValueError(f"{name} must be an integer, got {value!r}")
-            if value < (1 if name in positive_ints else 0):
-                raise ValueError(f"{name} must be {'>= 1' if name in positive_ints else '>= 0'}"
-                                 f", got {value}")
-        for name in ("gamma", "tau"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        for name in ("target_noise", "target_noise_clip", "exploration_noise"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        for name in ("actor_lr", "k_lr", "critic_lr"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        self._check_fields()
         self._validate_loop_fields()
 
 
@@ -129,7 +117,7 @@ class TD3(OffPolicyAgent):
             ``RescaleAction(-1, 1)`` (and float32 observations if needed).
         actor: a registered actor name (``mlp``, ``mlp-sn``, ``lipsnet-g``, ``lipsnet-l``, ...)
             or a factory ``(obs_dim, act_dim, **options) -> nn.Module`` (see
-            agents.algorithms.actors).
+            agents.networks.actors).
         actor_options: options for the actor (e.g. ``penalty``, ``k_init``, ``layer_norms``).
         config: TD3 hyperparameters (default: paper table 13).
         seed: seeds network init (torch), sampling and target noise (a torch Generator),
@@ -150,8 +138,7 @@ class TD3(OffPolicyAgent):
         self.config = config if config is not None else TD3Config()
         if not isinstance(self.config, TD3Config):
             raise TypeError(f"config must be a TD3Config, got {type(self.config).__name__}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        seed = validation.nonnegative_int(seed, "seed")
         self.methods = list(methods)
         for m in self.methods:
             if not isinstance(m, SmoothingMethod):

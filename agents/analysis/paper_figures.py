@@ -49,6 +49,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from smoothgym import validation
+
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = REPO / "docs" / "figures"
 DOUBLE_INTEGRATOR = "SmoothGym/DoubleIntegrator-v0"
@@ -113,13 +115,11 @@ def noisy_rollouts(policy: Any, start: Sequence[float], *, noise: float, rollout
         raise ValueError(f"start must be two finite numbers [x1, x2], got {start.tolist()}")
     if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
         raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
-    if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
-        raise ValueError(f"rollouts must be a positive integer, got {rollouts!r}")
+    rollouts = validation.positive_int(rollouts, "rollouts")
     spec = gym.spec(env_id)
     limit = int(spec.max_episode_steps)
     steps = limit if steps is None else steps
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    steps = validation.positive_int(steps, "steps")
     actions = np.full((rollouts, steps), np.nan)
     states = np.full((rollouts, steps + 1, 2), np.nan)
     dt = [float("nan")]
@@ -351,8 +351,7 @@ def run_trajectory(controller: Any, env_id: str, *, seed: int = EVAL_SEED,
         raise ValueError(f"env must be one of {VEHICLE_IDS}, got {env_id!r}")
     limit = int(gym.spec(env_id).max_episode_steps)
     steps = limit if steps is None else steps
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    steps = validation.positive_int(steps, "steps")
     t: list[float] = []
     y: list[float] = []
     y_ref: list[float] = []

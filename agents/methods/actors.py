@@ -1,4 +1,4 @@
-"""The Lipschitz-constrained actors of :mod:`agents.algorithms.actors`, selectable as methods too.
+"""The Lipschitz-constrained actors of :mod:`agents.networks.actors`, selectable as methods too.
 
 ``--method lipsnet-l:k_init=5`` builds the same network as ``--actor lipsnet-l`` with that
 option: the method's fields are the actor's registered options, with the same defaults.
@@ -14,7 +14,7 @@ from torch import nn
 from agents.methods.base import SmoothingMethod
 from agents.methods.registry import register_method
 
-#: method name -> (actor registered in agents.algorithms.actors, citation)
+#: method name -> (actor registered in agents.networks.actors, citation)
 ACTOR_METHODS = {
     "mlp-sn": ("mlp-sn", "Miyato et al. 2018, spectral normalisation; LipsNet paper appendix J"),
     "lipsnet-g": ("lipsnet-g", "Song et al., LipsNet, ICML 2023 (global Lipschitz constant)"),
@@ -23,7 +23,7 @@ ACTOR_METHODS = {
 
 
 def _validate(self: Any) -> None:
-    from agents.algorithms.actors import actor_spec
+    from agents.networks.actors import actor_spec
 
     try:
         actor_spec(self.actor_name).factory(1, 1, **self.options())
@@ -32,13 +32,13 @@ def _validate(self: Any) -> None:
 
 
 def _make_actor(self: Any, obs_dim: int, act_dim: int, actor: nn.Module) -> nn.Module:
-    from agents.algorithms.actors import make_actor
+    from agents.networks.actors import make_actor
 
     return make_actor(self.actor_name, obs_dim, act_dim, self.options())
 
 
 def _actor_method(name: str, actor: str, paper: str) -> type[SmoothingMethod]:
-    from agents.algorithms.actors import actor_spec
+    from agents.networks.actors import actor_spec
 
     spec = actor_spec(actor)
     fields = [
@@ -47,7 +47,7 @@ def _actor_method(name: str, actor: str, paper: str) -> type[SmoothingMethod]:
     ]
     cls_name = "".join(part.capitalize() for part in name.split("-")) + "Method"
     doc = (
-        f"The ``{actor}`` actor of :mod:`agents.algorithms.actors` ({spec.description}) as a "
+        f"The ``{actor}`` actor of :mod:`agents.networks.actors` ({spec.description}) as a "
         f"method: "
         f"``make_actor`` builds it with these options (defaults as registered)."
     )

@@ -15,7 +15,7 @@ A spec (see docs/sweeps.md)::
     episodes = 20
     obs_noise = [0, 0.1, 0.2]
 
-Every point is checked with the checks its run makes (:func:`agents.runs.make_run_config`,
+Every point is checked with the checks its run makes (:func:`agents.runs.config.resolve_options`,
 :class:`agents.runs.EvalProtocol`, the envs built with their keyword arguments) before
 anything runs. Its directory is ``<env>__<row>__s<seed>__<hash>``, the hash being that of the
 point's training options, so a changed option is a new point and an unchanged one is found
@@ -34,10 +34,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.runs.config import RunConfig, make_run_config
+from agents.runs.config import RunConfig, resolve_options
 from agents.runs.evaluate import EvalProtocol, check_env_kwargs
 from agents.runs.options import options_from_mapping
 from agents.utils import tomllib
+from smoothgym import validation
 
 __all__ = ["EVAL_DEFAULTS", "Point", "SpecError", "Sweep", "expand", "load_spec", "point_key"]
 
@@ -193,13 +194,11 @@ def _resources(res: Mapping[str, Any]) -> dict[str, float]:
     unknown = sorted(set(res) - {"cpus", "gpus"})
     if unknown:
         raise SpecError(f"[resources] has unknown key(s) {unknown}; known: cpus, gpus")
-    out = {"cpus": res.get("cpus", 1), "gpus": res.get("gpus", 0)}
-    for key, value in out.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0 \
-                or (key == "cpus" and value <= 0):
-            kind = "positive" if key == "cpus" else "non-negative"
-            raise SpecError(f"[resources] {key} must be a {kind} number, got {value!r}")
-    return {k: float(v) for k, v in out.items()}
+    try:
+        return {"cpus": validation.positive_real(res.get("cpus", 1), "[resources] cpus"),
+                "gpus": validation.nonnegative_real(res.get("gpus", 0), "[resources] gpus")}
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
 
 
 def _check_variants(variants: list[Any], train: Mapping[str, Any],
@@ -288,7 +287,7 @@ def run_config(options: Mapping[str, Any]) -> RunConfig:
     given.setdefault("eval_episodes", 0)
     check_env(str(given.get("env", "")))
     try:
-        config = make_run_config(given)
+        config = resolve_options(given)
     except (ValueError, TypeError) as exc:
         raise SpecError(f"[train]/[grid]: {exc}") from None
     for key in ("env_kwargs", "eval_env_kwargs"):

@@ -1,6 +1,6 @@
 """The critic network of TD3: the twin Q functions as one batched, differentiable module.
 
-The actors live in :mod:`agents.algorithms.actors` (selectable by name); the critic is always the
+The actors live in :mod:`agents.networks.actors` (selectable by name); the critic is always the
 same
 ReLU MLP on ``cat(obs, action)``, so it is a fixed class here.
 """

@@ -32,7 +32,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -231,32 +230,3 @@ register_actor("mlp", mlp_actor, description="MLP, ReLU hidden layers, tanh outp
 register_actor("mlp-sn", mlp_sn_actor, description="spectrally normalised MLP (appendix J)")
 register_actor("lipsnet-g", lipsnet_g_actor, description="LipsNet with a global K")
 register_actor("lipsnet-l", lipsnet_l_actor, description="LipsNet with a local K(x)")
-
-
-class DeterministicActing:
-    """``policy`` / ``predict`` for an agent with ``actor``, ``action_space`` and ``_act(obs)``.
-
-    Shared by TD3 and the model-based agents: both act in normalised units [-1, 1] and map them
-    affinely onto the env's bounds, as ``RescaleAction`` does.
-    """
-
-    actor: nn.Module
-    action_space: Any
-
-    def _act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - agents define it
-        raise NotImplementedError
-
-    def policy(self, obs: np.ndarray) -> np.ndarray:
-        """Deterministic action in normalised units [-1, 1] for one observation (eval mode)."""
-        was_training = self.actor.training
-        self.actor.eval()
-        try:
-            return self._act(np.asarray(obs, dtype=np.float32)).copy()
-        finally:
-            self.actor.train(was_training)
-
-    def predict(self, obs: np.ndarray) -> np.ndarray:
-        """Deterministic action in the env's own units (what ``RescaleAction`` would send)."""
-        space = self.action_space
-        a = self.policy(np.asarray(obs, dtype=np.float32))
-        return (space.low + (a + 1.0) * 0.5 * (space.high - space.low)).astype(space.dtype)
