@@ -24,6 +24,7 @@ Several methods combine by summing their terms (``--actor lipsnet-l --method cap
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
@@ -34,23 +35,54 @@ from torch import nn
 
 @dataclass
 class UpdateContext:
-    """What a loss hook may read during one update; tensors are float32 ``(B, ...)``.
+    """What a loss hook may read during one update.
+
+    Tensors are float32 ``(B, ...)`` for one agent and ``(N, B, ...)`` for a population of
+    ``N`` agents trained together (:mod:`agents.algorithms.population`): a hook works on the
+    trailing dimensions (the batch is dim ``-2`` of ``(B, D)`` fields), reduces over the batch
+    only, and returns one term per agent: a scalar, or shape ``(N,)`` for a population (the
+    agent sums the terms; each member's gradient is then its own term's). Random numbers come
+    from :meth:`randn` / :meth:`rand`, which draw from each agent's own stream, so that runs are
+    reproducible and resumable.
 
     Attributes:
-        actor: the online actor, in train mode (normalised actions in [-1, 1]).
-        critic: the online twin critic; ``critic(obs, actions)`` is ``(2, B, 1)``.
+        actor: the online actor, in train mode (normalised actions in [-1, 1]); a population's
+            maps ``(N, B, obs_dim)`` to ``(N, B, act_dim)``.
+        critic: the online twin critic; ``critic(obs, actions)`` is ``(2, B, 1)``
+            (``(N, 2, B, 1)`` for a population).
         batch: the sampled minibatch (``obs``, ``actions``, ``rewards``, ``terminated``,
             ``next_obs`` and the fields asked for by ``buffer_fields``, e.g. ``prev_obs``).
         actions: ``actor(batch.obs)`` with its graph (actor hooks), or None (critic hooks).
-        generator: the agent's torch Generator; draw random numbers from it only, so that runs
-            are reproducible and resumable.
+        generator: the agent's torch Generator (None for a population: use :meth:`randn`).
+        noise: how :meth:`randn` / :meth:`rand` draw (set by a population); None draws from
+            ``generator``.
     """
 
-    actor: nn.Module
-    critic: nn.Module
+    actor: Any
+    critic: Any
     batch: Any
     actions: torch.Tensor | None
-    generator: torch.Generator
+    generator: torch.Generator | None
+    noise: Callable[[str, torch.Size | tuple[int, ...], torch.dtype, torch.device],
+                    torch.Tensor] | None = None
+
+    def randn(self, shape: torch.Size | tuple[int, ...], *, dtype: torch.dtype = torch.float32,
+              device: torch.device | str = "cpu") -> torch.Tensor:
+        """Standard normal draws of ``shape`` (a population's ``(N, ...)``: each member's
+        slice from its own stream)."""
+        return self._draw("randn", shape, dtype, torch.device(device))
+
+    def rand(self, shape: torch.Size | tuple[int, ...], *, dtype: torch.dtype = torch.float32,
+             device: torch.device | str = "cpu") -> torch.Tensor:
+        """Uniform [0, 1) draws of ``shape``, like :meth:`randn`."""
+        return self._draw("rand", shape, dtype, torch.device(device))
+
+    def _draw(self, kind: str, shape: Any, dtype: torch.dtype,
+              device: torch.device) -> torch.Tensor:
+        if self.noise is not None:
+            return self.noise(kind, tuple(shape), dtype, device)
+        fn = torch.randn if kind == "randn" else torch.rand
+        return fn(tuple(shape), generator=self.generator, dtype=dtype, device=device)
 
 
 @dataclass

@@ -52,16 +52,14 @@ class CAPS(SmoothingMethod):
             inputs.append(ctx.batch.next_obs)
             weights.append(self.lambda_t)
         if self.lambda_s > 0:
-            noise = torch.randn(
-                obs.shape, generator=ctx.generator, dtype=obs.dtype, device=obs.device
-            )
+            noise = ctx.randn(obs.shape, dtype=obs.dtype, device=obs.device)
             inputs.append(obs + self.sigma * noise)
             weights.append(self.lambda_s)
         if not inputs:
             return None
-        # One actor call for both perturbed inputs.
-        others = ctx.actor(torch.cat(inputs)).split(obs.shape[0])
+        # One actor call for both perturbed inputs (stacked along the batch, dim -2).
+        others = ctx.actor(torch.cat(inputs, dim=-2)).split(obs.shape[-2], dim=-2)
         return sum(
-            w * torch.linalg.vector_norm(actions - a, dim=-1).mean()
+            w * torch.linalg.vector_norm(actions - a, dim=-1).mean(dim=-1)
             for w, a in zip(weights, others, strict=True)
         )

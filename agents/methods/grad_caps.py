@@ -63,7 +63,8 @@ class GradCAPS(SmoothingMethod):
                 "method 'grad-caps' needs batch.prev_obs (s_{t-1}): the agent's replay buffer "
                 "must store the fields of buffer_fields()"
             )
-        a_prev, a_next = ctx.actor(torch.cat([batch.prev_obs, batch.next_obs])).chunk(2)
+        a_prev, a_next = ctx.actor(torch.cat([batch.prev_obs, batch.next_obs], dim=-2)).chunk(
+            2, dim=-2)
         second = 2.0 * a_t - a_next - a_prev
         weight = torch.tanh((a_next - a_prev).detach().abs().add(self.eps).reciprocal().square())
-        return self.lambda_t * (0.5 * second.square() * weight).mean()
+        return self.lambda_t * (0.5 * second.square() * weight).mean(dim=(-2, -1))

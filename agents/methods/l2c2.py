@@ -91,20 +91,21 @@ class L2C2(SmoothingMethod):
     def _local(self, ctx: UpdateContext) -> tuple[torch.Tensor, torch.Tensor]:
         """(s_bar, w) for the batch, from the agent's generator."""
         s, s_next = ctx.batch.obs, ctx.batch.next_obs
-        u = torch.rand(s.shape, generator=ctx.generator, dtype=s.dtype, device=s.device)
+        u = ctx.rand(s.shape, dtype=s.dtype, device=s.device)
         return s + self.scale * (s_next - s) * u, self.weight(u)
 
     def actor_loss(self, ctx: UpdateContext) -> torch.Tensor | None:
         assert ctx.actions is not None
         s_bar, w = self._local(ctx)
         gap = (ctx.actions - ctx.actor(s_bar)).square().sum(dim=-1)
-        return (w * gap).mean()
+        return (w * gap).mean(dim=-1)
 
     def critic_loss(self, ctx: UpdateContext) -> torch.Tensor | None:
         if self.critic_gain == 0:
             return None
         s_bar, w = self._local(ctx)
         a = ctx.batch.actions
-        q = ctx.critic(torch.cat([ctx.batch.obs, s_bar]), torch.cat([a, a]))  # (2, 2B, 1)
-        q_s, q_bar = q.squeeze(-1).chunk(2, dim=1)
-        return self.critic_gain * (w * (q_s - q_bar).square().mean(dim=0)).mean()
+        q = ctx.critic(torch.cat([ctx.batch.obs, s_bar], dim=-2),
+                       torch.cat([a, a], dim=-2))  # (2, 2B, 1), a population's (N, 2, 2B, 1)
+        q_s, q_bar = q.squeeze(-1).chunk(2, dim=-1)
+        return self.critic_gain * (w * (q_s - q_bar).square().mean(dim=-2)).mean(dim=-1)
