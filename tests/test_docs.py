@@ -9,9 +9,11 @@ before a block's opening fence (blank lines between are allowed) change how it r
 * ``<!-- continue -->``: run after the file's previous block(s), in their namespace (an example
   split by prose; previous ``no-test`` blocks are skipped).
 
-Blocks with ``>>>`` prompts run as doctests (their printed output is compared). Each block has a
-time limit (``DOC_BLOCK_TIMEOUT`` seconds, default 120). Only fences tagged ``python`` / ``py``
-/ ``pycon`` are run; ``bash`` and untagged blocks are not.
+Blocks with ``>>>`` prompts run as doctests (their printed output is compared). Each block may
+use ``DOC_BLOCK_TIMEOUT`` seconds of CPU time (default 120): what the block itself costs, so that
+a busy machine (parallel test workers, other jobs) does not fail it; a block that hangs without
+computing is stopped after ten times as long on the wall clock. Only fences tagged ``python`` /
+``py`` / ``pycon`` are run; ``bash`` and untagged blocks are not.
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ FENCE = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})[ \t]*(?P<info>[^`
 MARKER = re.compile(r"^\s*<!--\s*(?P<words>[a-z][a-z \-]*?)\s*-->\s*$")
 PYTHON_TAGS = {"python", "py", "python3", "pycon"}
 KNOWN_MARKERS = {"no-test", "slow", "continue"}
-TIMEOUT = float(os.environ.get("DOC_BLOCK_TIMEOUT", "120"))
+TIMEOUT = float(os.environ.get("DOC_BLOCK_TIMEOUT", "120"))  # CPU seconds per block
+WALL_FACTOR = 10  # the wall-clock limit, for a block that waits instead of computing
 
 
 @dataclass
@@ -133,21 +136,31 @@ def _params() -> list:
 
 @contextmanager
 def _time_limit(seconds: float, what: str) -> Iterator[None]:
-    if not hasattr(signal, "SIGALRM") or seconds <= 0:
+    """Raise TimeoutError in the block once this process used ``seconds`` of CPU time (all its
+    threads) in it, or ``WALL_FACTOR`` times as long passed on the wall clock."""
+    if not hasattr(signal, "setitimer") or seconds <= 0:
         yield
         return
 
     def expired(signum: int, frame: object) -> None:
-        raise TimeoutError(f"{what} ran longer than {seconds:g} s (mark it <!-- slow --> and "
-                           "make it shorter, or set DOC_BLOCK_TIMEOUT)")
+        if signum == signal.SIGPROF:
+            spent = f"used more than {seconds:g} s of CPU time"
+        else:
+            spent = f"ran longer than {WALL_FACTOR * seconds:g} s (wall clock: a hang?)"
+        raise TimeoutError(f"{what} {spent} (mark it <!-- slow --> and make it shorter, or set "
+                           "DOC_BLOCK_TIMEOUT)")
 
-    old = signal.signal(signal.SIGALRM, expired)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    timers = {signal.SIGPROF: (signal.ITIMER_PROF, seconds),
+              signal.SIGALRM: (signal.ITIMER_REAL, WALL_FACTOR * seconds)}
+    old = {sig: signal.signal(sig, expired) for sig in timers}
+    for timer, limit in timers.values():
+        signal.setitimer(timer, limit)
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        for sig, (timer, _) in timers.items():
+            signal.setitimer(timer, 0)
+            signal.signal(sig, old[sig])
 
 
 @contextmanager
@@ -270,3 +283,20 @@ def test_every_markdown_file_is_collected() -> None:
     names = {f.relative_to(REPO).as_posix() for f in markdown_files()}
     assert "README.md" in names and "docs/index.md" in names
     assert all(n == "README.md" or n.startswith("docs/") for n in names)
+
+
+def test_time_limit_is_cpu_time_with_a_wall_clock_backstop(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    monkeypatch.setattr(sys.modules[__name__], "WALL_FACTOR", 1000)
+    with _time_limit(0.1, "waiting"):
+        time.sleep(0.3)  # three times the limit, but no CPU time: a busy machine's wait
+    with (pytest.raises(TimeoutError, match=r"busy used more than 0.1 s of CPU time"),
+          _time_limit(0.1, "busy")):
+        while True:
+            pass
+    monkeypatch.setattr(sys.modules[__name__], "WALL_FACTOR", 2)
+    with (pytest.raises(TimeoutError, match=r"hung ran longer than 0.2 s \(wall clock"),
+          _time_limit(0.1, "hung")):
+        time.sleep(30)
