@@ -155,10 +155,18 @@ def _plans(n: int, seed: int) -> list[dict]:
 
 
 FAST_PLANS = _plans(1, SEED)  # a random point of a random checkpoint write
-SLOW_PLANS = [{"save": 1, "call": 0},  # before the first checkpoint: a fresh start
-              {"save": 1, "call": 3}, {"save": 3, "call": 5},
-              {"save": 5, "call": 7},  # the final checkpoint
-              *_plans(2, SEED + 1)]
+# One kill of each kind; with the default seed the fast plan (save 1, call 7) is one more kind:
+# inside a later save's write of policy.pt. Calls count from the start of the plan's save on,
+# through the saves after it: the first save makes 6 (policy.pt's fsync, rename and directory
+# fsync, then checkpoint.pt's), each later one 10 (policy.pt's 3; the hand-over to
+# checkpoint.prev.pt: unlink, link, rename, directory fsync; checkpoint.pt's 3).
+SLOW_CASES = [
+    ("mlp", {"save": 1, "call": 0}),  # before the first checkpoint: a fresh start
+    ("mlp", {"save": 1, "call": 3}),  # policy.pt written, no checkpoint.pt yet: a fresh start
+    ("lipsnet-l", {"save": 3, "call": 5}),  # in the hand-over to checkpoint.prev.pt
+    ("mlp", {"save": 2, "call": 9}),  # in the write of checkpoint.pt, before its rename
+    ("mlp", {"save": 5, "call": 7}),  # the final checkpoint, after training ended
+]
 
 
 def _kill_and_resume(tmp_path: Path, reference, actor: str, plan: dict) -> None:
@@ -178,8 +186,8 @@ def test_kill_inside_checkpointing_then_resume_equals_uninterrupted(tmp_path, re
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("plan", SLOW_PLANS, ids=lambda p: f"save{p['save']}-call{p['call']}")
-@pytest.mark.parametrize("actor", ["mlp", "lipsnet-l"])
+@pytest.mark.parametrize(("actor", "plan"), SLOW_CASES,
+                         ids=[f"{a}-save{p['save']}-call{p['call']}" for a, p in SLOW_CASES])
 def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, reference, actor,
                                                                plan):
     _kill_and_resume(tmp_path, reference, actor, plan)
