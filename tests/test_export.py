@@ -25,6 +25,9 @@ HAVE_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime", "on
 FORMATS = ["torch", pytest.param("onnx", marks=[pytest.mark.slow, pytest.mark.skipif(
     not HAVE_ONNX, reason="onnx, onnxruntime or onnxscript not installed (the 'onnx' extra)")])]
 N_OBS = 1000
+# One test worker runs this module (pytest -n with --dist loadgroup): its runs and exports
+# (module fixtures) are made once.
+pytestmark = pytest.mark.xdist_group("export")
 
 #: Loads every exported file with agents, lipsnet and smoothgym made unimportable.
 STANDALONE = r"""

@@ -28,6 +28,9 @@ _BLOCKER = cpp.not_buildable_reason()
 pytestmark = [
     pytest.mark.skipif(_BLOCKER is not None, reason=f"the C++ node cannot be built: {_BLOCKER}"),
     pytest.mark.usefixtures("node"),
+    # one test worker (pytest -n with --dist loadgroup) builds the node while the others run
+    # other tests, instead of waiting for its build lock
+    pytest.mark.xdist_group("lipsnet-cpp"),
 ]
 
 

@@ -20,6 +20,9 @@ from agents.train import resolve_run_config
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "benchmarks" / "sweeps"
 DI = "SmoothGym/DoubleIntegrator-v0"
+# One test worker runs this module (pytest -n with --dist loadgroup): the tiny INFADP sweep (a
+# module fixture) is made once.
+pytestmark = pytest.mark.xdist_group("paper-grids")
 
 
 def resolved(point: sweep.Point) -> Any:

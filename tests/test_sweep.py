@@ -19,6 +19,9 @@ from agents.report import load_sweep
 from agents.report import main as report_main
 
 REPO = Path(__file__).resolve().parents[1]
+# One test worker runs this module (pytest -n with --dist loadgroup): the killed local sweep
+# is made once for the tests that compare against it, and one Ray runtime runs at a time.
+pytestmark = pytest.mark.xdist_group("sweep")
 ENV_ID = "SmoothGym/DoubleIntegrator-v0"
 TRAIN = f"""
 [train]
@@ -429,6 +432,7 @@ def ray_address() -> Any:
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'smoothgym[ray]')")
     saved = dict(os.environ)
     os.environ.update(_env())  # the runtime's workers inherit it: this tree, one thread
+    os.environ.pop("RAY_ADDRESS", None)  # a runtime of the test's own, not one of the machine's
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         yield ray.get_runtime_context().gcs_address
