@@ -6,7 +6,10 @@
 Both train with the paper's table 13 (an MLP actor and critics of [64, 64] ReLU, batch 100,
 Adam 1e-3, buffer 1e6, 25 000 uniformly random steps, then exploration noise 0.1, 50 env steps
 then 50 updates per iteration, policy delay 2, target noise 0.2 clipped at 0.5, tau 0.005,
-gamma 0.99) on the same env (``agents.make_env``: SmoothGym's setup behind the
+gamma 0.99). SB3 makes no update before its random steps end (``learning_starts`` is both);
+table 13 starts the updates after a 1000-transition warm-up, during the random steps:
+``--learning-starts 25000`` gives our TD3 SB3's schedule, so that the two differ in nothing
+but their code on the same env (``agents.make_env``: SmoothGym's setup behind the
 action-rescaling SB3 also needs), and both are scored every ``--eval-every`` steps by the same
 deterministic evaluation (``agents.runs.evaluate.evaluate_policy``, ``--episodes`` episodes
 from ``reset(seed=SEED + i)``). A learning curve of our TD3 far below SB3's on the same seed
@@ -66,6 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-seed", type=int, default=500_000)
+    p.add_argument("--learning-starts", type=int, default=1000,
+                   help="transitions before the first update: table 13's buffer warm-up "
+                        "(1000; ours updates during the random steps from there) or 25000 "
+                        "(no update before the random steps end, SB3's learning_starts)")
     p.add_argument("--only", choices=("ours", "sb3"), default=None, help="run one of the two")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
@@ -73,10 +80,12 @@ def main(argv: list[str] | None = None) -> int:
         validation.positive_int(getattr(args, name), f"--{name.replace('_', '-')}")
     torch.set_num_threads(1)
     out: dict[str, Any] = {"env": args.env, "seed": args.seed, "steps": args.steps,
+                           "learning_starts": args.learning_starts,
                            "eval_seed": args.eval_seed, "episodes": args.episodes,
                            "settings": "paper table 13, MLP [64, 64]"}
     if args.only in (None, "ours"):
-        ours = TD3(make_env(args.env), "mlp", config=TD3Config(), seed=args.seed)
+        ours = TD3(make_env(args.env), "mlp",
+                   config=TD3Config(learning_starts=args.learning_starts), seed=args.seed)
         out["ours"] = _curve("ours", lambda n: ours.learn(n), ours.predict, args.env,
                              args.steps, args.eval_every, args.episodes, args.eval_seed)
     if args.only in (None, "sb3"):

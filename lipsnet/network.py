@@ -46,7 +46,7 @@ from .jacobian import (
     plan,
     read_mlp,
 )
-from .penalty import inject_penalty_grad
+from .penalty import inject_penalty_grad, penalty_grad_term
 
 __all__ = ["LipsNet", "build_mlp", "training_path"]
 
@@ -326,14 +326,31 @@ class LipsNet(nn.Module):
         In train mode with grad enabled (and ``auto_penalty``), the backward pass of any loss
         using this output also adds grad of ``penalty * mean(K(x)^2)`` to K's parameters.
         """
+        return self._forward(x, as_term=False)[0]
+
+    def forward_and_penalty(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(forward(x), term)``: the same action, and instead of the injected penalty
+        gradient a scalar term to add to the loss that gives the same gradient, bit for bit
+        (:func:`~lipsnet.penalty.penalty_grad_term`; None where ``forward`` injects nothing).
+        For code that cannot use gradient hooks, such as ``torch.func.vmap`` over stacked
+        networks; the autograd path is always taken."""
+        return self._forward(x, as_term=True)
+
+    def _forward(self, x: Tensor, *, as_term: bool) -> tuple[Tensor, Tensor | None]:
         f = read_mlp(self._modules["f"])  # f's tensors and activations, read once per call
         xb, unbatched = self._prepare(x, f)
+        term = None
         if torch.is_grad_enabled():
-            out = self._node_forward(xb, f) if self.fused_backward else None
+            out = self._node_forward(xb, f) if self.fused_backward and not as_term else None
             if out is None:  # the training path: autograd records every step
                 k = self._k(xb)
-                if self._inject(k.requires_grad, xb.shape[0]):
-                    k = inject_penalty_grad(k, self.penalty)
+                # (under torch.func transforms requires_grad is not visible: a term is asked
+                # for, so it is given whenever training would inject one)
+                if self._inject(k.requires_grad or as_term, xb.shape[0]):
+                    if as_term:
+                        term = penalty_grad_term(k, self.penalty)
+                    else:
+                        k = inject_penalty_grad(k, self.penalty)
                 y, n = self._f_and_norm(xb, f)
                 out = self._squash(y * (k / (n + self.eps)))
         else:  # the inference path: no graph, so the last steps run in place
@@ -344,7 +361,7 @@ class LipsNet(nn.Module):
                 out = out.tanh_()
                 if self.action_scale is not None:
                     out = out.mul_(self.action_scale).add_(self.action_bias)
-        return out.squeeze(0) if unbatched else out
+        return (out.squeeze(0) if unbatched else out), term
 
     def forward_fixed_k(self, x: Tensor, k: Tensor | float) -> Tensor:
         """The network with K held at ``k`` (a float, or a tensor broadcastable to (B, 1)).

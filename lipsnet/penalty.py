@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-__all__ = ["inject_penalty_grad"]
+__all__ = ["inject_penalty_grad", "penalty_grad_term"]
 
 
 def inject_penalty_grad(k: Tensor, penalty: float) -> Tensor:
@@ -38,3 +38,17 @@ def inject_penalty_grad(k: Tensor, penalty: float) -> Tensor:
     k_value = k.detach()
     k.register_hook(lambda grad: grad + coef * k_value)
     return k
+
+
+def penalty_grad_term(k: Tensor, penalty: float) -> Tensor:
+    """A scalar whose gradient with respect to K is exactly what :func:`inject_penalty_grad`
+    adds, ``2 penalty K / numel(K)`` (its value, ``2 penalty mean(K^2)``, is not the penalty's).
+
+    For code that cannot register gradient hooks (``torch.func.vmap`` over stacked networks:
+    a population of agents trained together): add it to the loss instead of injecting, and the
+    gradients are those of :func:`inject_penalty_grad`, bit for bit. 0 for an empty K.
+    """
+    if k.numel() == 0:
+        return k.sum() * 0.0
+    coef = 2.0 * penalty / k.numel()
+    return (k * (coef * k.detach())).sum()

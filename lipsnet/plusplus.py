@@ -168,24 +168,36 @@ class LipsNetPlusPlus(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """The action; in train mode with grad on, backward also adds the penalties' gradient."""
+        return self._forward(x, as_term=False)[0]
+
+    def forward_and_penalty(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(forward(x), term)``: the action without the hooked penalty branch, and a scalar
+        whose gradient is exactly the one that branch's hook gives (None when ``forward``
+        adds nothing); for code that cannot use gradient hooks (``torch.func.vmap``)."""
+        return self._forward(x, as_term=True)
+
+    def _forward(self, x: Tensor, *, as_term: bool) -> tuple[Tensor, Tensor | None]:
         z = self.filtered(x)
         out = self.mlp(z)
         inject = (
             self.auto_penalty
             and self.training
             and torch.is_grad_enabled()
-            and out.requires_grad
+            and (out.requires_grad or as_term)  # (not visible under torch.func transforms)
             and (self.filter_penalty > 0 or self.jacobian_penalty > 0)
         )
+        term = None
         if inject:
             penalty = self._penalty(z)
             # A zero-valued branch: its hook turns whatever gradient reaches the output into a
             # gradient of exactly 1 on the penalty (sum of numel entries of 1/numel).
             bridge = (penalty - penalty.detach()).expand_as(out)
-            if bridge.requires_grad:  # False inside torch.func.jacrev of this network
+            if as_term:  # the hook's gradient, 1/numel on each entry, as a loss term
+                term = (bridge * (1.0 / bridge.numel())).sum()
+            elif bridge.requires_grad:  # False inside torch.func.jacrev of this network
                 bridge.register_hook(lambda g: torch.full_like(g, 1.0 / g.numel()))
                 out = out + bridge
-        return out
+        return out, term
 
     def extra_repr(self) -> str:
         return (

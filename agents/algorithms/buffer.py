@@ -109,14 +109,14 @@ class ReplayBuffer:
         return self.data.index_select(0, idx).view(n, batch_size, self.width)
 
     def split(self, rows: torch.Tensor) -> Batch:
-        """Column views of a (B, width) block of rows."""
+        """Column views of a (..., B, width) block of rows (leading dims: a population's)."""
         return Batch(
-            rows[:, : self._a0],
-            rows[:, self._a0 : self._r],
-            rows[:, self._r : self._d],
-            rows[:, self._d : self._n0],
-            rows[:, self._n0 : self._p0],
-            rows[:, self._p0 :] if self.has_prev_obs else None,
+            rows[..., : self._a0],
+            rows[..., self._a0 : self._r],
+            rows[..., self._r : self._d],
+            rows[..., self._d : self._n0],
+            rows[..., self._n0 : self._p0],
+            rows[..., self._p0 :] if self.has_prev_obs else None,
         )
 
     # -- checkpointing -------------------------------------------------------------------------

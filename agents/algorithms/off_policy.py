@@ -268,32 +268,48 @@ class OffPolicyAgent(DeterministicActing):
 
     def collect(self, n_steps: int) -> list[dict[str, float]]:
         """Take ``n_steps`` env steps, storing each; returns the finished episodes' records."""
-        cfg, env, rng = self.config, self.env, self.rng
+        self.begin_collect()
+        finished: list[dict[str, float]] = []
+        for _ in range(n_steps):
+            acting = self.global_step >= self.config.random_steps
+            record = self.step_env(self.explore(self._act(self.obs) if acting else None))
+            if record is not None:
+                finished.append(record)
+        return finished
+
+    def begin_collect(self) -> None:
+        """Before a batch of steps: the first reset (seeded), and the actor in eval mode."""
         if self.obs is None:
             self._reset(seed=self.seed)
         self.actor.eval()
-        finished: list[dict[str, float]] = []
-        for _ in range(n_steps):
-            if self.global_step < cfg.random_steps:
-                action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-            else:
-                action = self._act(self.obs)
-                if cfg.exploration_noise > 0:
-                    action = action + self._exploration_noise()
-                action = np.clip(action, -1.0, 1.0, dtype=np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            self._store(action, float(reward), bool(terminated), next_obs)
-            self.global_step += 1
-            self.ep_return += float(reward)
-            self.ep_length += 1
-            if terminated or truncated:
-                finished.append(self._episode_record(info, bool(terminated)))
-                self.episodes += 1
-                self.ep_return, self.ep_length = 0.0, 0
-                self._reset()
-            else:
-                self._advance(next_obs, info)
-        return finished
+
+    def explore(self, action: np.ndarray | None) -> np.ndarray:
+        """The action to send in normalised units: uniform in [-1, 1] during the
+        ``random_steps`` (pass None), else the actor's ``action`` plus exploration noise,
+        clipped (one draw of ``rng`` per step either way)."""
+        if self.global_step < self.config.random_steps:
+            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        assert action is not None
+        if self.config.exploration_noise > 0:
+            action = action + self._exploration_noise()
+        return np.clip(action, -1.0, 1.0, dtype=np.float32)
+
+    def step_env(self, action: np.ndarray) -> dict[str, float] | None:
+        """Send ``action``, store the step, keep the episode's books; the finished episode's
+        record when this step ended one (and the env was reset), else None."""
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        self._store(action, float(reward), bool(terminated), next_obs)
+        self.global_step += 1
+        self.ep_return += float(reward)
+        self.ep_length += 1
+        if terminated or truncated:
+            record = self._episode_record(info, bool(terminated))
+            self.episodes += 1
+            self.ep_return, self.ep_length = 0.0, 0
+            self._reset()
+            return record
+        self._advance(next_obs, info)
+        return None
 
     def _episode_record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, float]:
         rec = {"step": self.global_step, "episode": self.episodes + 1,

@@ -62,3 +62,35 @@ class TwinCritic(nn.Module):
             if i < last:
                 h = torch.relu(h)
         return h
+
+
+def stacked_twin_q(layers: Sequence[tuple[torch.Tensor, torch.Tensor]], obs: torch.Tensor,
+                   action: torch.Tensor) -> torch.Tensor:
+    """N twin critics at once: :meth:`TwinCritic.forward` of each member, ``(N, 2, B, 1)``.
+
+    ``layers`` are the members' stacked ``(weight, bias)``, ``(N, 2, in, out)`` and
+    ``(N, 2, 1, out)``; ``obs`` / ``action`` are ``(N, B, ...)``. The 2N heads are one batched
+    matrix product per layer, as the two heads of one critic are.
+    """
+    n, heads = layers[0][0].shape[:2]
+    h = torch.cat([obs, action], dim=-1)
+    h = h.unsqueeze(1).expand(n, heads, *h.shape[1:]).reshape(n * heads, *h.shape[1:])
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        h = torch.baddbmm(b.reshape(n * heads, *b.shape[2:]), h,
+                          w.reshape(n * heads, *w.shape[2:]))
+        if i < last:
+            h = torch.relu(h)
+    return h.view(n, heads, *h.shape[1:])
+
+
+def stacked_q1(layers: Sequence[tuple[torch.Tensor, torch.Tensor]], obs: torch.Tensor,
+               action: torch.Tensor) -> torch.Tensor:
+    """Q1 of N stacked twin critics (:meth:`TwinCritic.q1` of each member), ``(N, B, 1)``."""
+    h = torch.cat([obs, action], dim=-1)
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        h = torch.baddbmm(b[:, 0], h, w[:, 0])
+        if i < last:
+            h = torch.relu(h)
+    return h

@@ -1,0 +1,461 @@
+"""Populations: N TD3 agents trained together, one batched forward and backward per network.
+
+A grid of seeds (and of learning rates or noise levels) is N independent runs. At the paper's
+network sizes (two [64, 64] layers, batch 100) an update is mostly fixed per-call overhead, so N
+members stacked into one batched computation cost little more than one. :class:`TD3Population`
+holds N ordinary :class:`~agents.algorithms.td3.TD3` agents, the *members*, each built exactly
+as a single run builds it (its env, replay buffer, random streams, networks initialised from
+its seed), and trains them in lockstep:
+
+* acting: one forward pass of the stacked actor for all members per step; each member adds its
+  own exploration noise and steps its own env;
+* updates: every member's minibatch rows and target noise are drawn from its own generator, in
+  the order a single run draws them; the critic and actor losses of all members are computed at
+  once and **summed** (never averaged), so each member's gradient is its own loss's; Adam runs on
+  the stacked parameters (Adam is elementwise, so this is N independent Adams; learning rates
+  may differ per member); the targets move by one Polyak step for all;
+* the smoothing methods' loss hooks see a member dimension (:class:`agents.methods.UpdateContext`)
+  and return one term per member; LipsNet's Lipschitz penalty (added by a gradient hook in a
+  single run) is added to the actor loss explicitly, for every actor call with a gradient, as
+  the hook does.
+
+The stacked tensors are the members' parameters: each member's own parameters are views into
+them, so a member is a complete TD3 agent at all times (its ``state_dict`` is a single run's
+checkpoint, :meth:`sync_members` writes the optimizer state into it). A population of one
+follows the single run to rounding: the batched kernels (``vmap`` of the actor, batched
+matrix products of the critic) round differently from the single run's, by about 1e-7
+relative per step.
+
+The actor is evaluated with ``torch.func.functional_call`` under ``torch.func.vmap`` (the
+actor's own code, mapped over members); the twin critic, already a batch of two heads, becomes
+a batch of 2N heads (:func:`agents.networks.critics.stacked_twin_q`).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.func import functional_call, vmap
+
+from agents.algorithms.td3 import TD3, td_target
+from agents.methods.base import UpdateContext
+from agents.networks.critics import stacked_q1, stacked_twin_q
+
+__all__ = ["MEMBER_FIELDS", "PopulationError", "Stacked", "TD3Population"]
+
+#: TD3Config fields that may differ between the members of one population (everything else,
+#: the env, the actor and its options and the methods must be the same).
+MEMBER_FIELDS = frozenset({"actor_lr", "k_lr", "critic_lr", "exploration_noise",
+                           "target_noise", "target_noise_clip"})
+
+
+class PopulationError(ValueError):
+    """Members that cannot be trained as one population (the message names why)."""
+
+
+class Stacked:
+    """N modules of one architecture as stacked tensors with a leading member dimension.
+
+    ``params[name]`` is the ``(N, ...)`` stack of every member's parameter ``name`` (a leaf
+    that requires grad); each member's own parameter becomes a view of its slice, so updating
+    the stack updates the members. ``buffers`` likewise (floating-point buffers only).
+    """
+
+    def __init__(self, modules: Sequence[nn.Module]) -> None:
+        self.names = [n for n, _ in modules[0].named_parameters()]
+        for m in modules[1:]:
+            if [n for n, _ in m.named_parameters()] != self.names:
+                raise PopulationError("the members' networks differ in structure")
+        self.params: dict[str, torch.Tensor] = {}
+        for name in self.names:
+            parts = [dict(m.named_parameters())[name] for m in modules]
+            stack = torch.stack([p.detach() for p in parts]).requires_grad_(
+                parts[0].requires_grad)
+            for i, p in enumerate(parts):
+                p.data = stack.data[i]  # the member's parameter is now a view of the stack
+            self.params[name] = stack
+        self.buffers: dict[str, torch.Tensor] = {}
+        for name, buf in modules[0].named_buffers():
+            parts = [dict(m.named_buffers())[name] for m in modules]
+            stack = torch.stack([b.detach() for b in parts])
+            if buf.is_floating_point():
+                for i, b in enumerate(parts):
+                    b.data = stack.data[i]
+            self.buffers[name] = stack
+
+    def tensors(self) -> list[torch.Tensor]:
+        """The stacked parameters, in the members' parameter order."""
+        return [self.params[n] for n in self.names]
+
+    def float_buffers(self) -> list[torch.Tensor]:
+        return [b for b in self.buffers.values() if b.is_floating_point()]
+
+
+class _WithPenalty(nn.Module):
+    """``forward(x) = net.forward_and_penalty(x)`` (a zero term for a net that has none), so that
+    the penalty's gradient term comes out of the functional call with the action."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out, term = self.net.forward_and_penalty(x)
+        return out, out.new_zeros(()) if term is None else term
+
+
+class StackedActor:
+    """The members' actors as one callable on ``(N, B, obs_dim)`` (``vmap`` of the actor).
+
+    An actor that injects a penalty gradient with a hook (LipsNet, LipsNet++: hooks do not
+    work under ``vmap``) is called through its ``forward_and_penalty``: every call with a
+    gradient records the term with the same gradient, and :meth:`take_penalties` returns their
+    sum per member for the loss.
+    """
+
+    def __init__(self, stacked: Stacked, template: nn.Module) -> None:
+        self.stacked = stacked
+        self.base = copy.deepcopy(template)
+        self.has_penalty = callable(getattr(self.base, "forward_and_penalty", None))
+        module: nn.Module = _WithPenalty(self.base) if self.has_penalty else self.base
+        prefix = "net." if self.has_penalty else ""
+
+        def one(params: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor],
+                x: torch.Tensor) -> Any:
+            named = {prefix + k: v for k, v in {**params, **buffers}.items()}
+            return functional_call(module, named, (x,))
+
+        self._forward = vmap(one)
+        self._pending: list[torch.Tensor] = []
+
+    def train(self, mode: bool = True) -> StackedActor:
+        self.base.train(mode)
+        return self
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        out = self._forward(self.stacked.params, self.stacked.buffers, x)
+        if not self.has_penalty:
+            return out
+        out, term = out
+        if self.base.training and torch.is_grad_enabled():
+            self._pending.append(term)
+        return out
+
+    def take_penalties(self) -> torch.Tensor | None:
+        """The recorded penalty terms summed per member ``(N,)`` (None if none), and forget
+        them."""
+        if not self._pending:
+            return None
+        total = self._pending[0]
+        for term in self._pending[1:]:
+            total = total + term
+        self._pending = []
+        return total
+
+
+class StackedCritic:
+    """The members' twin critics as one batch of 2N heads: ``(N, B, ...) -> (N, 2, B, 1)``."""
+
+    def __init__(self, stacked: Stacked, n_layers: int) -> None:
+        self.stacked = stacked
+        self.layer_names = [(f"weights.{i}", f"biases.{i}") for i in range(n_layers)]
+
+    def layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        p = self.stacked.params
+        return [(p[w], p[b]) for w, b in self.layer_names]
+
+    def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return stacked_twin_q(self.layers(), obs, action)
+
+    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return stacked_q1(self.layers(), obs, action)
+
+
+class MemberAdam:
+    """Adam on stacked parameters with one learning rate per member and parameter group.
+
+    Adam's update is elementwise, so one Adam over the stacks is N independent Adams. When the
+    members of a group share their rate, the group simply has it; when they differ the group
+    steps with rate 1 and each member's slice of the step is scaled by its own rate
+    (``p <- p_old + lr_i * (p_adam - p_old)``: Adam's step is proportional to its rate).
+    """
+
+    def __init__(self, groups: Sequence[tuple[list[torch.Tensor], Sequence[float]]]) -> None:
+        self.rates: list[torch.Tensor | None] = []
+        param_groups = []
+        for params, lrs in groups:
+            lrs = [float(v) for v in lrs]
+            shared = all(v == lrs[0] for v in lrs)
+            param_groups.append({"params": params, "lr": lrs[0] if shared else 1.0})
+            self.rates.append(None if shared else torch.tensor(lrs))
+        self.opt = torch.optim.Adam(param_groups, lr=param_groups[0]["lr"], fused=True)
+
+    def zero_grad(self) -> None:
+        self.opt.zero_grad(set_to_none=True)
+
+    def step(self) -> None:
+        old = [[p.detach().clone() for p in g["params"]] if r is not None else None
+               for g, r in zip(self.opt.param_groups, self.rates, strict=True)]
+        self.opt.step()
+        with torch.no_grad():
+            for g, r, before in zip(self.opt.param_groups, self.rates, old, strict=True):
+                if r is None:
+                    continue
+                for p, p0 in zip(g["params"], before, strict=True):
+                    w = r.view(-1, *([1] * (p.dim() - 1)))
+                    p.copy_(p0 + w * (p - p0))
+
+
+class TD3Population:
+    """N :class:`~agents.algorithms.td3.TD3` members trained as one computation (module doc).
+
+    Args:
+        members: TD3 agents on equal envs, with the same actor (and options), methods and
+            TD3 settings except :data:`MEMBER_FIELDS` (a :class:`PopulationError` names the
+            first difference); usually fresh, or each loaded from its own checkpoint (the
+            population continues them exactly: the stacks are built from their state).
+    """
+
+    def __init__(self, members: Sequence[TD3]) -> None:
+        if not members:
+            raise PopulationError("a population needs at least one member")
+        self.members = list(members)
+        _check_compatible(self.members)
+        first = self.members[0]
+        self.config = first.config
+        self.device = first.device
+        self.n = len(self.members)
+        self.actor_stack = Stacked([m.actor for m in self.members])
+        self.actor_target_stack = Stacked([m.actor_target for m in self.members])
+        self.critic_stack = Stacked([m.critic for m in self.members])
+        self.critic_target_stack = Stacked([m.critic_target for m in self.members])
+        self.actor = StackedActor(self.actor_stack, first.actor)
+        self.actor_target = StackedActor(self.actor_target_stack, first.actor_target)
+        self.actor_target.train(False)
+        n_layers = len(first.critic.weights)
+        self.critic = StackedCritic(self.critic_stack, n_layers)
+        self.critic_target = StackedCritic(self.critic_target_stack, n_layers)
+        self.actor_opt = MemberAdam(self._actor_groups())
+        self.critic_opt = MemberAdam([(self.critic_stack.tensors(),
+                                       [m.config.critic_lr for m in self.members])])
+        self._load_optimizer_states()
+        self._online = self.actor_stack.tensors() + self.critic_stack.tensors()
+        self._target = self.actor_target_stack.tensors() + self.critic_target_stack.tensors()
+        self._online_buffers = self.actor_stack.float_buffers()
+        self._target_buffers = self.actor_target_stack.float_buffers()
+
+    # -- optimizer groups and state ------------------------------------------------------------
+
+    def _actor_groups(self) -> list[tuple[list[torch.Tensor], list[float]]]:
+        """The members' actor param groups (f at actor_lr, K(x) at k_lr for LipsNet) as
+        groups of stacks, each with its members' rates."""
+        per_member = [m.actor_opt.param_groups for m in self.members]
+        names = {id(p): n for n, p in self.members[0].actor.named_parameters()}
+        groups = []
+        for g, group in enumerate(per_member[0]):
+            stacks = [self.actor_stack.params[names[id(p)]] for p in group["params"]]
+            groups.append((stacks, [pm[g]["lr"] for pm in per_member]))
+        return groups
+
+    def _pairs(self) -> list[tuple[Any, Any, list[list[nn.Parameter]]]]:
+        """(population optimizer, stack list per group, each member's params per group) for
+        the actor's and the critic's optimizers."""
+        out = []
+        for pop, attr in ((self.actor_opt, "actor_opt"), (self.critic_opt, "critic_opt")):
+            member_groups = [[list(g["params"]) for g in getattr(m, attr).param_groups]
+                             for m in self.members]
+            out.append((pop, attr, member_groups))
+        return out
+
+    def _load_optimizer_states(self) -> None:
+        """Stack the members' Adam states into the population's (fresh members: none yet)."""
+        for pop, attr, member_groups in self._pairs():
+            for g, group in enumerate(pop.opt.param_groups):
+                for j, stack in enumerate(group["params"]):
+                    states = [getattr(m, attr).state.get(member_groups[i][g][j], {})
+                              for i, m in enumerate(self.members)]
+                    if not states[0]:
+                        continue
+                    pop.opt.state[stack] = {
+                        "step": states[0]["step"].clone(),
+                        "exp_avg": torch.stack([s["exp_avg"] for s in states]),
+                        "exp_avg_sq": torch.stack([s["exp_avg_sq"] for s in states]),
+                    }
+
+    def sync_members(self) -> None:
+        """Write the population's Adam state into each member's optimizer, so that a member's
+        ``state_dict`` is the checkpoint of a single run at this point."""
+        for pop, attr, member_groups in self._pairs():
+            for g, group in enumerate(pop.opt.param_groups):
+                for j, stack in enumerate(group["params"]):
+                    state = pop.opt.state.get(stack)
+                    if not state:
+                        continue
+                    for i, m in enumerate(self.members):
+                        getattr(m, attr).state[member_groups[i][g][j]] = {
+                            "step": state["step"].clone(),
+                            "exp_avg": state["exp_avg"][i].clone(),
+                            "exp_avg_sq": state["exp_avg_sq"][i].clone(),
+                        }
+
+    # -- the loop --------------------------------------------------------------------------------
+
+    @property
+    def global_step(self) -> int:
+        return self.members[0].global_step
+
+    @torch.no_grad()
+    def _act(self) -> np.ndarray:
+        """Every member's deterministic action, one forward pass: (N, act_dim).
+
+        A population of one acts through its member's own actor, whose single-observation
+        kernel rounds differently from the mapped one: so that it is the single run, bit for
+        bit (the updates already are).
+        """
+        if self.n == 1:
+            m = self.members[0]
+            return m._act(m.obs)[None]
+        obs = torch.as_tensor(np.stack([m.obs for m in self.members]), dtype=torch.float32)
+        self.actor.train(False)
+        out = self.actor(obs.unsqueeze(1).to(self.device))[:, 0]
+        return out.cpu().numpy()
+
+    def collect(self, n_steps: int) -> list[list[dict[str, float]]]:
+        """``n_steps`` env steps of every member; each member's finished episodes' records."""
+        for m in self.members:
+            m.begin_collect()
+        finished: list[list[dict[str, float]]] = [[] for _ in self.members]
+        for _ in range(n_steps):
+            acting = self.global_step >= self.config.random_steps
+            actions = self._act() if acting else [None] * self.n
+            for i, m in enumerate(self.members):
+                record = m.step_env(m.explore(actions[i]))
+                if record is not None:
+                    finished[i].append(record)
+        return finished
+
+    def iteration(self, total_steps: int) -> list[list[dict[str, float]]]:
+        """One iteration of every member: up to ``train_freq`` env steps, then the updates."""
+        cfg = self.config
+        n = min(cfg.train_freq, total_steps - self.global_step)
+        finished = self.collect(n)
+        n_updates = self.members[0]._gradient_steps(n)
+        if len(self.members[0].buffer) >= max(cfg.learning_starts, 1) and n_updates > 0:
+            self.update(n_updates)
+        return finished
+
+    def learn(self, total_steps: int,
+              callback: Callable[[TD3Population, list[list[dict[str, float]]]],
+                                 bool | None] | None = None) -> TD3Population:
+        """Train every member until ``global_step == total_steps`` (``callback`` as in
+        :meth:`agents.algorithms.off_policy.OffPolicyAgent.learn`)."""
+        while self.global_step < total_steps:
+            finished = self.iteration(int(total_steps))
+            if callback is not None and callback(self, finished) is False:
+                break
+        return self
+
+    # -- the update ------------------------------------------------------------------------------
+
+    def _noise(self, kind: str, shape: tuple[int, ...], dtype: torch.dtype,
+               device: torch.device) -> torch.Tensor:
+        """A method's random draws: member i's slice from member i's generator."""
+        fn = torch.randn if kind == "randn" else torch.rand
+        return torch.stack([fn(shape[1:], generator=m.gen, dtype=dtype) for m in self.members]
+                           ).to(device)
+
+    def _method_terms(self, hook: str, ctx: UpdateContext) -> list[torch.Tensor]:
+        terms = []
+        for method in self.members[0].methods:
+            term = getattr(method, hook)(ctx)
+            if term is not None:
+                terms.append(term)
+        return terms
+
+    def update(self, n_updates: int) -> None:
+        """``n_updates`` gradient steps of every member (the single run's, batched)."""
+        cfg, first = self.config, self.members[0]
+        rows, noise = [], []
+        for m in self.members:  # each member's draws, in a single run's order
+            rows.append(m.buffer.sample_rows(n_updates, cfg.batch_size, m.gen))
+            if m.config.target_noise > 0:
+                noise.append(m._target_noise((n_updates, cfg.batch_size, m.act_dim)))
+        all_rows = torch.stack(rows).to(self.device)  # (N, n, B, width)
+        all_noise = torch.stack(noise).to(self.device) if noise else None
+        self.actor.train(True)
+        for i in range(n_updates):
+            batch = first.buffer.split(all_rows[:, i])
+            ctx = UpdateContext(self.actor, self.critic, batch, None, None, noise=self._noise)
+            with torch.no_grad():
+                next_a = self.actor_target(batch.next_obs)
+                if all_noise is not None:
+                    next_a = (next_a + all_noise[:, i]).clamp_(-1.0, 1.0)
+                next_q = self.critic_target(batch.next_obs, next_a).amin(dim=1)
+                target = td_target(batch.rewards, batch.terminated, next_q, cfg.gamma)
+            q = self.critic(batch.obs, batch.actions)  # (N, 2, B, 1)
+            critic_loss = (q - target.unsqueeze(1)).square().mean(dim=(2, 3)).sum(dim=1)
+            for term in self._method_terms("critic_loss", ctx):
+                critic_loss = critic_loss + term
+            self.critic_opt.zero_grad()
+            critic_loss.sum().backward()
+            self.critic_opt.step()
+            for m in self.members:
+                m.n_updates += 1
+
+            if first.n_updates % cfg.policy_delay == 0:
+                critic_params = self.critic_stack.tensors()
+                for p in critic_params:
+                    p.requires_grad_(False)
+                try:
+                    ctx.actions = self.actor(batch.obs)
+                    actor_loss = -self.critic.q1(batch.obs, ctx.actions).mean(dim=(1, 2))
+                    for term in self._method_terms("actor_loss", ctx):
+                        actor_loss = actor_loss + term
+                    penalty = self.actor.take_penalties()
+                    if penalty is not None:
+                        actor_loss = actor_loss + penalty
+                    self.actor_opt.zero_grad()
+                    actor_loss.sum().backward()
+                    self.actor_opt.step()
+                finally:
+                    for p in critic_params:
+                        p.requires_grad_(True)
+                with torch.no_grad():
+                    torch._foreach_lerp_(self._target, self._online, cfg.tau)
+                    if self._target_buffers:
+                        torch._foreach_copy_(self._target_buffers, self._online_buffers)
+                for j, m in enumerate(self.members):
+                    m.last_losses["actor"] = actor_loss[j].detach()
+                    m._last_obs_batch = batch.obs[j]
+        for j, m in enumerate(self.members):
+            m.last_losses["critic"] = critic_loss[j].detach()
+
+
+def _check_compatible(members: Sequence[TD3]) -> None:
+    """PopulationError naming the first setting the members do not share."""
+    first = members[0]
+    if not all(isinstance(m, TD3) for m in members):
+        raise PopulationError("a TD3 population's members must all be TD3 agents")
+    same = {"actor": lambda m: m.actor_name, "actor options": lambda m: m.actor_options,
+            "methods": lambda m: [(x.name, x.options()) for x in m.methods],
+            "dims": lambda m: (m.obs_dim, m.act_dim), "device": lambda m: m.device,
+            "global step": lambda m: m.global_step}
+    for what, get in same.items():
+        for m in members[1:]:
+            if get(m) != get(first):
+                raise PopulationError(f"the members differ in their {what}: {get(first)!r} "
+                                      f"and {get(m)!r}")
+    fixed = {k: v for k, v in first.config.to_dict().items() if k not in MEMBER_FIELDS}
+    for m in members[1:]:
+        other = {k: v for k, v in m.config.to_dict().items() if k not in MEMBER_FIELDS}
+        diff = sorted(k for k in fixed if fixed[k] != other.get(k))
+        if diff:
+            raise PopulationError(f"the members differ in {diff}: only "
+                                  f"{sorted(MEMBER_FIELDS)} may differ within a population")
+    if any(len(m.buffer) != len(first.buffer) for m in members):
+        raise PopulationError("the members' replay buffers hold different numbers of steps")
