@@ -1,9 +1,10 @@
 """Command line: ``python -m agents.export RUN_DIR --format torch|onnx --out FILE``.
 
-Exports a trained run's policy as a standalone model (observation -> action in the env's
-units) with :func:`agents.runs.export.export_run`, which documents the files; then loads the
-file back and compares it with the Python policy on ``--check`` observations (a difference
-above the tolerance is an error, exit 1).
+Exports a trained run's controller as a standalone model (the env's observation -> the action
+it executes, in the env's units; the smoothing methods' wrappers inside, their state as an
+input and an output) with :func:`agents.runs.export.export_run`, which documents the files;
+then loads the file back and compares it with the controller ``agents.evaluate`` runs along
+``--check`` steps of evaluation episodes (a difference above the tolerance is an error, exit 1).
 """
 
 from __future__ import annotations
@@ -13,7 +14,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.runs.export import FORMATS, check_export_args, export_run
+from agents.runs.export import (
+    FLOAT32_FACTOR,
+    FORMATS,
+    RELATIVE_TOLERANCE,
+    check_export_args,
+    export_run,
+)
 
 __all__ = ["build_parser", "main"]
 
@@ -30,8 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, metavar="FILE",
                    help="the file to write (replaced atomically if it exists)")
     p.add_argument("--check", type=int, default=1000, metavar="N",
-                   help="compare the written file with the Python policy on N observations "
-                        "(0: no check) (default: 1000)")
+                   help="compare the written file with the controller agents.evaluate runs, "
+                        "along N steps of evaluation episodes (0: no check) (default: 1000)")
+    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first (one that registers the run's custom actor or "
+                        "method); may be repeated")
     return p
 
 
@@ -41,18 +51,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         check_export_args(args.run_dir, args.out, args.format, args.check)
-        result = export_run(args.run_dir, args.out, args.format, check=args.check)
+        result = export_run(args.run_dir, args.out, args.format, check=args.check,
+                            imports=tuple(args.imports))
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     meta = result.meta
-    print(f"wrote {args.out} ({args.format}): {meta['actor']} on {meta['env']}, obs "
-          f"({meta['obs_dim']},) -> action ({meta['act_dim']},) in env units")
+    methods = ", ".join(m["name"] for m in meta["methods"]) or "none"
+    state = (f", state ({meta['state_dim']},) -> next_state ({meta['state_dim']},)"
+             if meta["state_dim"] else "")
+    print(f"wrote {args.out} ({args.format}): {meta['network']} on {meta['env']} (methods: "
+          f"{methods}), obs ({meta['obs_dim']},) -> action ({meta['act_dim']},) in env "
+          f"units{state}")
     if result.max_error is not None:
-        print(f"max |exported - Python policy| over {args.check} observations: "
-              f"{result.max_error:.3g} (tolerance {result.tolerance:.3g})")
+        print(f"max |exported - Python controller| over {result.checked} steps of evaluation "
+              f"episodes: {result.max_error:.3g} (tolerance {result.tolerance:.3g}: "
+              f"{FLOAT32_FACTOR:g} x the Python policy's own float32 error "
+              f"{result.float32_error:.2g}, at least {RELATIVE_TOLERANCE:g} of the action "
+              f"half-range)")
         if not result.matches:
-            print(f"{parser.prog}: error: the exported model differs from the Python policy",
-                  file=sys.stderr)
+            print(f"{parser.prog}: error: the exported model differs from the Python "
+                  f"controller", file=sys.stderr)
             return 1
     return 0
 

@@ -155,7 +155,7 @@ def test_custom_actor_needs_its_module(tmp_path: Path, capsys: pytest.CaptureFix
                                        monkeypatch: pytest.MonkeyPatch) -> None:
     import sys
 
-    from agents.algorithms import actors
+    from agents.networks import actors
 
     module = tmp_path / "wide_actor_mod.py"
     module.write_text(

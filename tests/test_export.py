@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from agents.export import main as export_main
-from agents.runs.export import RELATIVE_TOLERANCE, check_observations, python_actions
+from agents.runs.evaluate import load_policy
+from agents.runs.export import RELATIVE_TOLERANCE
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = "SmoothGym/DoubleIntegrator-v0"
@@ -49,6 +50,29 @@ for path, fmt, obs_path, out_path in jobs:
 """
 
 
+def check_observations(n: int, seed: int) -> np.ndarray:
+    """``n`` observations of the double integrator visited by random actions."""
+    import gymnasium as gym
+
+    rng = np.random.default_rng(seed)
+    env = gym.make(ENV)
+    env.action_space.seed(seed)
+    rows, (obs, _) = [], env.reset(seed=seed)
+    while len(rows) < n:
+        rows.append(np.asarray(obs, np.float32))
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    env.close()
+    return np.stack(rows)
+
+
+def python_actions(run_dir: Path, obs: np.ndarray) -> np.ndarray:
+    """The actions of agents.evaluate's policy (float64, env units), one observation each."""
+    policy, _ = load_policy(run_dir)
+    return np.stack([policy(o) for o in obs])
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from agents.train import main as train_main
@@ -68,8 +92,7 @@ def _export_all(runs: dict[str, Path], root: Path, formats: list[str]) -> dict:
     """Every (actor, format) exported, then run by a process that cannot import the package."""
     jobs, result = [], {}
     for actor, run in runs.items():
-        meta = {"env": ENV, "obs_dim": 2}
-        obs = check_observations(meta, N_OBS, seed=1)
+        obs = check_observations(N_OBS, seed=1)
         obs[: N_OBS // 10] *= 50.0  # also far outside the visited states (saturated tanh)
         np.save(root / f"{actor}.obs.npy", obs)
         for fmt in formats:
@@ -142,8 +165,8 @@ def test_cli_checks_its_own_export(runs, tmp_path, capsys):
     assert export_main([str(runs["mlp"]), "--format", "torch", "--out", str(out),
                         "--check", "200"]) == 0
     printed = capsys.readouterr().out
-    assert "max |exported - Python policy| over 200 observations" in printed
-    err = float(printed.split("observations: ")[1].split()[0])
+    assert "max |exported - Python controller| over 200 steps of evaluation episodes" in printed
+    err = float(printed.split("episodes: ")[1].split()[0])
     assert err <= RELATIVE_TOLERANCE * 5.0
 
 

@@ -10,7 +10,11 @@ known. :class:`OffPolicyAgent` owns that loop and everything around it:
   actor plus Gaussian exploration noise (when ``exploration_noise > 0``), clipped to
   ``[-1, 1]`` (the env is wrapped with ``RescaleAction`` onto its own bounds);
 * episode bookkeeping (return, length, count) and one record per finished episode, with the
-  ``smoothness`` scores the fluctuation wrapper puts in the last ``info``;
+  ``smoothness`` scores the fluctuation wrapper puts in the last ``info``. The record's
+  ``return`` is the env's own: a reward penalty that reports what it subtracted in
+  ``info["action_penalty"]`` (:class:`smoothgym.wrappers.ActionRatePenalty`, the
+  ``action-penalty`` method) is added back, and its sum is the record's ``penalty`` (the agent
+  learns from the penalised reward, ``return - penalty``);
 * ``iteration`` / ``learn``, the learning-rate schedule, and the loop's part of
   ``state_dict`` / ``load_state_dict`` (counters, current observation, random streams, env).
 
@@ -57,6 +61,8 @@ from agents.algorithms.envs import normalised_actions
 from smoothgym import validation
 
 LR_SCHEDULES = ("constant", "linear")
+#: The info key in which a reward penalty reports what it subtracted from the env's reward.
+PENALTY_KEY = "action_penalty"
 
 _C = TypeVar("_C", bound="OffPolicyConfig")
 _A = TypeVar("_A", bound="OffPolicyAgent")
@@ -215,7 +221,8 @@ class OffPolicyAgent(DeterministicActing):
         self.global_step = 0
         self.n_updates = 0
         self.episodes = 0
-        self.ep_return = 0.0
+        self.ep_return = 0.0  # the env's own return (a reward penalty added back)
+        self.ep_penalty = 0.0  # the reward penalty subtracted in this episode
         self.ep_length = 0
         self.last_losses: dict[str, torch.Tensor] = {}
         self._last_obs_batch: torch.Tensor | None = None
@@ -284,12 +291,14 @@ class OffPolicyAgent(DeterministicActing):
             next_obs, reward, terminated, truncated, info = env.step(action)
             self._store(action, float(reward), bool(terminated), next_obs)
             self.global_step += 1
-            self.ep_return += float(reward)
+            penalty = float(info.get(PENALTY_KEY, 0.0))
+            self.ep_return += float(reward) + penalty
+            self.ep_penalty += penalty
             self.ep_length += 1
             if terminated or truncated:
                 finished.append(self._episode_record(info, bool(terminated)))
                 self.episodes += 1
-                self.ep_return, self.ep_length = 0.0, 0
+                self.ep_return, self.ep_penalty, self.ep_length = 0.0, 0.0, 0
                 self._reset()
             else:
                 self._advance(next_obs, info)
@@ -299,6 +308,8 @@ class OffPolicyAgent(DeterministicActing):
         rec = {"step": self.global_step, "episode": self.episodes + 1,
                "return": self.ep_return, "length": self.ep_length,
                "terminated": float(terminated)}
+        if self.ep_penalty:
+            rec["penalty"] = self.ep_penalty
         smooth = info.get("smoothness")
         if isinstance(smooth, Mapping):
             for key in ("fluctuation", "sm"):
@@ -419,6 +430,7 @@ class OffPolicyAgent(DeterministicActing):
             "np_rng": self.rng.bit_generator.state,
             "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
                          "episodes": self.episodes, "ep_return": self.ep_return,
+                         "ep_penalty": self.ep_penalty,
                          "ep_length": self.ep_length},
             "obs": None if self.obs is None else np.asarray(self.obs).tolist(),
             **self._episode_state(),
@@ -432,6 +444,7 @@ class OffPolicyAgent(DeterministicActing):
         self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
         self.episodes = int(c["episodes"])
         self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
+        self.ep_penalty = float(c.get("ep_penalty", 0.0))  # absent in older checkpoints
         if state.get("env") is not None:
             self._base_env = pickle.loads(state["env"])
             self.env = normalised_actions(self._base_env)
@@ -441,4 +454,4 @@ class OffPolicyAgent(DeterministicActing):
             # The env could not be pickled: abandon the in-progress episode and start a new one
             # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
             self._reset(seed=self.seed + self.global_step)
-            self.ep_return, self.ep_length = 0.0, 0
+            self.ep_return, self.ep_penalty, self.ep_length = 0.0, 0.0, 0

@@ -35,6 +35,7 @@ from agents.methods.registry import (
     parse_method_spec,
     parse_methods,
     register_method,
+    trained_network,
 )
 
 __all__ = [
@@ -50,4 +51,5 @@ __all__ = [
     "parse_method_spec",
     "parse_methods",
     "register_method",
+    "trained_network",
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 
@@ -52,3 +53,11 @@ class ActionFilter(SmoothingMethod):
         from smoothgym.wrappers import LowPassFilterAction
 
         return LowPassFilterAction(env, beta=self.beta, observe=self.observe)
+
+    def export_stage(self, env: gym.Env) -> Any:
+        """The filter as :class:`agents.methods.stages.FilterStage` (its state, the previous
+        executed action, becomes an input and an output of an exported policy)."""
+        from agents.methods.stages import FilterStage
+
+        inner = gym.spaces.flatdim(env.env.observation_space)
+        return FilterStage(inner, env.beta, env.initial, env.observe)

@@ -53,6 +53,7 @@ def _actor_method(name: str, actor: str, paper: str) -> type[SmoothingMethod]:
     )
     namespace = {
         "name": name,
+        "network": actor,
         "paper": paper,
         "actor_name": actor,
         "__doc__": doc,

@@ -19,7 +19,14 @@ hook                   called by the agent
 ``critic_loss``        in every critic update: a scalar added to the TD loss
 =====================  =====================================================================
 
-Several methods combine by summing their terms (``--actor lipsnet-l --method caps``).
+Several methods combine by summing their terms (``--actor lipsnet-l --method caps``). A method
+whose ``make_actor`` builds the actor network itself names that network in ``network`` (the
+LipsNet++ method, the actor methods): a run records it as the network it trains, and refuses
+it beside a non-default ``--actor`` or another such method
+(:func:`~agents.methods.registry.trained_network`). A method that wraps the evaluation env
+returns the torch counterpart of its wrappers from ``export_stage``
+(:mod:`agents.methods.stages`), so that an exported policy is the whole controller the
+evaluation scored.
 """
 
 from __future__ import annotations
@@ -63,6 +70,10 @@ class SmoothingMethod:
 
     name: ClassVar[str] = ""
     paper: ClassVar[str] = ""
+    #: The actor network ``make_actor`` builds in place of the agent's (None: it keeps or wraps
+    #: the agent's actor). Recorded as the run's network
+    #: (:func:`~agents.methods.registry.trained_network`).
+    network: ClassVar[str | None] = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -90,6 +101,18 @@ class SmoothingMethod:
         """A scalar added to the critic loss, or None."""
         return None
 
+    def export_stage(self, env: gym.Env) -> Any:
+        """The torch counterpart of this method's evaluation wrappers, for an exported policy.
+
+        ``env`` is what ``wrap_env(..., training=False)`` returned. Return a
+        :class:`agents.methods.stages.ControllerStage` (the wrappers' observation and action
+        transforms, their state as explicit inputs and outputs), or None when ``wrap_env``
+        leaves the evaluation env unchanged (the default). ``agents.export`` refuses a method
+        that wraps the evaluation env and returns None: the exported model would not be the
+        controller ``agents.evaluate`` scores.
+        """
+        return None
+
     def options(self) -> dict[str, Any]:
         """The hyperparameters, as recorded in config.json and the evaluation JSON."""
         return asdict(self)
@@ -97,3 +120,4 @@ class SmoothingMethod:
     @classmethod
     def option_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 from torch import nn
@@ -40,6 +41,7 @@ class LipsNetPP(SmoothingMethod):
     """
 
     name = "lipsnet++"
+    network = "lipsnet++"
     paper = (
         "Song et al., LipsNet++: unifying filter and controller into a policy network, ICML 2025"
     )
@@ -85,6 +87,14 @@ class LipsNetPP(SmoothingMethod):
         from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
         return FlattenObservation(FrameStackObservation(env, self.history, padding_type="reset"))
+
+    def export_stage(self, env: gym.Env) -> Any:
+        """The window as :class:`agents.methods.stages.HistoryStage` (an exported policy
+        takes the env's observation and keeps the window in its state)."""
+        from agents.methods.stages import HistoryStage
+
+        return HistoryStage(gym.spaces.flatdim(env.observation_space) // self.history,
+                            self.history)
 
     def make_actor(self, obs_dim: int, act_dim: int, actor: nn.Module) -> nn.Module | None:
         from lipsnet import LipsNetPlusPlus

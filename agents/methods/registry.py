@@ -27,6 +27,9 @@ from typing import Any
 from agents.methods.base import SmoothingMethod
 from agents.utils import jsonable
 
+#: The actor of a run that names none; a method that builds its own network replaces it.
+DEFAULT_ACTOR = "mlp"
+
 _REGISTRY: dict[str, type[SmoothingMethod]] = {}
 
 
@@ -185,3 +188,45 @@ def method_records(methods: Iterable[SmoothingMethod | MethodSpec]) -> list[dict
     return [(m if isinstance(m, MethodSpec) else
              MethodSpec(m.name, tuple((k, jsonable(v)) for k, v in m.options().items()))).record()
             for m in methods]
+
+
+def trained_network(actor: str, methods: Iterable[Any], *, strict: bool = True) -> str:
+    """The actor network a run trains: ``actor``, or the ``network`` of the method that builds
+    its own (LipsNet++, the actor methods).
+
+    ``methods`` are method objects or classes, :class:`~agents.methods.registry.MethodSpec`
+    records or config.json's ``{"name": ..., "options": ...}``. ValueError when two choices of
+    the network meet: a method that builds its own beside an ``actor`` other than the default
+    ``"mlp"``, or two such methods (the last one would silently replace the others). With
+    ``strict=False`` (reading a run recorded before the check existed) the network is the one
+    that was built: the last such method's.
+
+        >>> from agents.methods import MethodSpec
+        >>> trained_network("mlp", [MethodSpec.parse("lipsnet++:history=5")])
+        'lipsnet++'
+        >>> trained_network("lipsnet-l", [MethodSpec.parse("caps")])
+        'lipsnet-l'
+    """
+    builders = []
+    for m in methods:
+        if isinstance(m, type):
+            cls = m
+        else:
+            cls = method_class(m["name"] if isinstance(m, Mapping) else m.name)
+        if cls.network is not None:
+            builders.append(cls)
+    if not strict:
+        return str(builders[-1].network) if builders else actor
+    if len(builders) > 1:
+        names = " and ".join(f"--method {c.name}" for c in builders)
+        built = ", ".join(str(c.network) for c in builders)
+        raise ValueError(f"{names} each build the actor network ({built}); give one of them")
+    if not builders:
+        return actor
+    cls = builders[0]
+    if actor != DEFAULT_ACTOR:
+        raise ValueError(f"--actor {actor} and --method {cls.name} both choose the actor "
+                         f"network (--method {cls.name} trains {cls.network}); give --method "
+                         f"{cls.name} with the default --actor {DEFAULT_ACTOR}, or --actor "
+                         f"{actor} without it")
+    return str(cls.network)

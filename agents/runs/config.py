@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from agents.algorithms import ALGORITHMS, config_fields
+from agents.methods.registry import MethodSpec, parse_methods, trained_network
 from agents.networks.actors import actor_spec, resolve_actor_options
-from agents.methods.registry import MethodSpec, parse_methods
 from agents.runs.presets import (
     preset_options,
     preset_source,
@@ -77,7 +77,9 @@ class RunConfig:
     keys of a sweep's ``[train]``: ``total_steps`` is ``--total-steps``). ``algo_config`` is
     the algorithm's own config dataclass (:data:`agents.algorithms.ALGORITHMS`; config.json
     stores it under the algorithm's name, ``"td3"``, ``"infadp"`` or ``"spil"``).
-    ``actor_options`` are the resolved actor options, ``methods`` the smoothing methods.
+    ``actor_options`` are the resolved actor options, ``methods`` the smoothing methods,
+    ``network`` the actor network trained (derived: ``actor``, or the network a method builds
+    in its place, e.g. ``lipsnet++``; :func:`agents.methods.trained_network`).
     """
 
     env: str = field(default="", metadata=_cli(
@@ -97,6 +99,7 @@ class RunConfig:
         "actor network: lipsnet-g, lipsnet-g-env, lipsnet-l, lipsnet-l-env, mlp, mlp-sn"))
     actor_options: dict[str, Any] = field(default_factory=dict)
     methods: tuple[MethodSpec, ...] = ()
+    network: str = ""
     preset: str | None = None
     seed: int = field(default=0, metadata=_cli("seed of everything random (>= 0)"))
     obs_noise: float | list[float] | str = field(default=0.0, metadata=_cli(
@@ -148,6 +151,7 @@ class RunConfig:
             setattr(self, key, check(getattr(self, key), "--" + key.replace("_", "-")))
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
+        self.network = trained_network(self.actor, self.methods)
         config_cls = ALGORITHMS[self.algo].classes()[1]
         if not isinstance(self.algo_config, config_cls):
             raise ValueError(f"algo_config of --algo {self.algo} must be a "
@@ -215,7 +219,7 @@ RESUME_MUTABLE = frozenset({"total_steps", "checkpoint_every", "eval_episodes", 
                             "log_every", "score_all_steps", "eval_every", "eval_obs_noise",
                             "eval_env_kwargs", "best_criterion"})
 #: Fields that are not the run's identity (recorded for information).
-INFORMATIONAL = frozenset({"versions", "training_path"})
+INFORMATIONAL = frozenset({"versions", "training_path", "network"})
 
 
 def identity(run: RunConfig) -> dict[str, Any]:

@@ -31,9 +31,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.networks.actors import build_actor
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
-from agents.methods.registry import build_methods, parse_methods
+from agents.methods.registry import build_methods, parse_methods, trained_network
+from agents.networks.actors import build_actor
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
 from agents.runs.config import DEFAULT_EVAL_SEED
 from smoothgym import validation
@@ -127,6 +127,7 @@ def evaluate_policy(
     reset_options: Mapping[str, Any] | None = None, lockstep: bool = False,
     on_step: Callable[[Step], None] | None = None,
     on_episode: Callable[[EvalResult], None] | None = None,
+    wrap: Callable[[gym.Env], gym.Env] | None = None,
 ) -> EvalResult:
     """Roll ``policy`` (a controller, or ``policy(obs) -> action`` in the env's units) for
     ``episodes`` episodes; returns their scores.
@@ -139,14 +140,20 @@ def evaluate_policy(
     episode that ended keeps its last observation and info; its actions are not sent): one
     batched forward pass or solve per step. ``on_step(Step)`` sees every reset and step (for
     figures); ``on_episode(result)`` runs after each finished episode (sequential mode).
+    ``wrap(env)`` wraps each env before the methods do (inside their wrappers, so it sees the
+    env's own observations and the executed actions): gymnasium's ``RecordVideo`` with
+    ``make_kwargs={"render_mode": "rgb_array"}``, or a recorder.
     """
     episodes = validation.positive_int(episodes, "episodes")
     seed = validation.nonnegative_int(seed, "seed")
     controller = as_controller(policy)
     n_envs = episodes if lockstep else 1
-    envs = [apply_methods(make_env(env_id, obs_noise, make_kwargs=make_kwargs,
-                                   score_all_steps=score_all_steps), methods, training=False)
-            for _ in range(n_envs)]
+    envs = []
+    for _ in range(n_envs):
+        env = make_env(env_id, obs_noise, make_kwargs=make_kwargs,
+                       score_all_steps=score_all_steps)
+        envs.append(apply_methods(env if wrap is None else wrap(env), methods,
+                                  training=False))
     result = EvalResult()
     options = None if reset_options is None else dict(reset_options)
     try:
@@ -290,6 +297,13 @@ def load_policy(
                        methods), run
 
 
+def run_network(run: Mapping[str, Any]) -> str:
+    """The actor network a recorded run (its config.json) trained: its ``network``, or for a
+    run recorded before that field, the one its actor and methods built."""
+    return run.get("network") or trained_network(run["actor"], run.get("methods") or (),
+                                                 strict=False)
+
+
 def noise_label(obs_noise: NoiseLike) -> str:
     """A JSON key / table label for a noise level (:attr:`smoothgym.noise.NoiseSpec.label`)."""
     return NoiseSpec(obs_noise).label
@@ -366,7 +380,7 @@ class EvalProtocol:
         if not levels:
             raise ValueError("--obs-noise needs at least one level")
         for level in levels:
-            if isinstance(level, bool) or isinstance(level, (list, tuple)) or (
+            if isinstance(level, (bool, list, tuple)) or (
                     isinstance(level, str) and level != TRAIN_NOISE and level != "paper"):
                 raise ValueError(f"--obs-noise level {level!r}: a number >= 0, 'paper' or "
                                  f"'train'")
@@ -441,12 +455,14 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None) -> R
             for label, level in levels]
     scoring = describe_scoring(run["env"], protocol.score_all_steps)
     methods = ", ".join(m["name"] for m in run.get("methods", [])) or "none"
-    title = (f"{run['env']}  actor={run['actor']}  methods={methods}  {protocol.episodes} "
+    network = run_network(run)
+    actor = run["actor"] if network == run["actor"] else f"{run['actor']} (network {network})"
+    title = (f"{run['env']}  actor={actor}  methods={methods}  {protocol.episodes} "
              f"episodes  seeds {protocol.seed}..{protocol.seed + protocol.episodes - 1}"
              + (f"  env kwargs {json.dumps(env_kwargs)}" if env_kwargs else "")
              + f"\n{scoring}")
     payload = {"run_dir": str(run_dir), "env": run["env"], "actor": run["actor"],
-               "methods": run.get("methods", []), "episodes": protocol.episodes,
+               "network": network, "methods": run.get("methods", []), "episodes": protocol.episodes,
                "seed": protocol.seed, "env_kwargs": env_kwargs or {}, "scoring": scoring,
                "score_all_steps": protocol.score_all_steps,
                "results": {label: r.to_dict() for label, r in rows}}

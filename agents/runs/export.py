@@ -1,50 +1,67 @@
-"""Export a trained run's policy as a standalone model: observation -> action in env units.
+"""Export a trained run as a standalone model: the controller ``agents.evaluate`` scores.
 
     python -m agents.export RUN_DIR --format torch --out policy.pt2
     python -m agents.export RUN_DIR --format onnx --out policy.onnx  # the "onnx" extra
 
-The exported model maps a float32 observation batch ``(B, obs_dim)`` to the action batch
-``(B, act_dim)`` **in the env's units**: the actor's ``[-1, 1]`` output is rescaled to the
-action bounds inside the graph (``low + (a + 1) / 2 * (high - low)``, then clipped to the bounds,
-as ``agents.evaluate`` sends actions), so nothing else is needed to deploy it. It loads without
-this package:
+The exported model takes the env's float32 observation batch ``(B, obs_dim)`` (what
+``agents.algorithms.envs.make_env`` gives: flattened, float32, before any smoothing method)
+and returns the action batch ``(B, act_dim)`` **in the env's units**, the action the env
+executes. Inside the graph: each smoothing method's evaluation wrappers (LipsNet++'s history
+window, the action filter; :mod:`agents.methods.stages`), the actor, its ``[-1, 1]`` output
+rescaled to the action bounds (``low + (a + 1) / 2 * (high - low)``) and clipped to them as
+``agents.evaluate`` sends actions, then the wrappers' action transforms.
 
-* torch: ``torch.export.load(FILE).module()(obs)`` (a ``torch.export`` program of aten ops);
-* ONNX: ``onnxruntime.InferenceSession(FILE).run(None, {"obs": obs})`` (exported with
-  ``torch.onnx.export(..., dynamo=True)``; input ``obs``, output ``action``).
+A run whose methods keep state across steps (a window, a filter) exports a **stateful** model:
+``(obs, state) -> (action, next_state)``, ``state`` of shape ``(B, state_dim)``; a row of
+zeros starts an episode, and the ``next_state`` of one step is the ``state`` of the next.
+Without such methods the model is ``obs -> action``. It loads without this package:
 
-Both carry the run's metadata (env id, actor, dims, bounds, step): the torch file as the extra
-file ``smoothgym.json``, the ONNX file in its ``metadata_props``. After writing, the file is
-loaded back and compared with the Python policy (``agents.runs.evaluate.load_policy``) on
-``--check`` observations; the largest difference is printed, and a difference above the
-tolerance is an error (exit 1).
+* torch: ``torch.export.load(FILE).module()(obs[, state])`` (a ``torch.export`` program);
+* ONNX: ``onnxruntime.InferenceSession(FILE).run(None, {"obs": obs[, "state": state]})``
+  (``torch.onnx.export(..., dynamo=True)``; outputs ``action`` [and ``next_state``]).
+
+Both carry the metadata (env id, actor, the network trained, the methods, dims, bounds, state
+size, step): the torch file as the extra file ``smoothgym.json``, the ONNX file in its
+``metadata_props``. After writing, the file is loaded back and compared, step by step, with
+the controller ``agents.evaluate`` runs, along ``check`` steps of evaluation episodes at the
+run's training noise; a difference above the tolerance (:func:`tolerance`) is an error.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
+import logging
+import math
 import os
-import tempfile
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import math
-from dataclasses import dataclass
-
+import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
+from agents.algorithms.envs import apply_methods, make_env
+from agents.methods.stages import ControllerStage
+from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, atomic_write, load_file
 from smoothgym import validation
-from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
+
+__all__ = ["ExportResult", "ExportedController", "check_export_args", "controller_module",
+           "env_unit_module", "export_onnx", "export_run", "export_torch", "load_exported",
+           "quiet_export_warnings", "read_metadata", "tolerance"]
 
 FORMATS = ("torch", "onnx")
 METADATA_FILE = "smoothgym.json"
 ONNX_PACKAGES = ("onnx", "onnxruntime", "onnxscript")
-#: Largest |exported - Python| allowed, relative to the action half-range (float32 arithmetic
-#: in the graph vs float64 rescaling in ``ActorPolicy``).
+#: The smallest tolerance, relative to the action half-range (float32 in the graph).
 RELATIVE_TOLERANCE = 1e-5
+#: The tolerance is at least this many times the Python policy's own float32 rounding error.
+FLOAT32_FACTOR = 10.0
 
 
 class EnvUnitPolicy(nn.Module):
@@ -63,129 +80,297 @@ class EnvUnitPolicy(nn.Module):
         return torch.clamp(self.low + (a + 1.0) * self.scale, self.low, self.high)
 
 
-def env_unit_module(run_dir: str | Path) -> tuple[EnvUnitPolicy, dict[str, Any]]:
-    """The run's actor with the rescale as one eval-mode module, and the export metadata."""
-    from agents.runs.evaluate import load_policy
+class StatefulPolicy(nn.Module):
+    """The controller with its methods' stages: ``(obs, state) -> (action, next_state)``.
 
-    policy, run = load_policy(run_dir)
-    module = EnvUnitPolicy(policy.actor, policy.low, policy.low + 2 * policy.half).eval()
-    obs_dim, _ = load_file(Path(run_dir) / POLICY_NAME, POLICY_FORMAT)["dims"]
-    meta = {"format": "smoothgym-policy-export", "version": 1, "env": run.get("env"),
-            "actor": run.get("actor"), "obs_dim": int(obs_dim),
-            "act_dim": int(module.low.shape[0]), "action_low": module.low.tolist(),
-            "action_high": module.high.tolist(), "input": "obs", "output": "action",
-            "action_units": "env"}
-    return module, meta
+    ``state[:, 0]`` is 1 after an episode's first step (0: a new episode), then each stage's
+    state in method order (:mod:`agents.methods.stages`).
+    """
+
+    def __init__(self, policy: EnvUnitPolicy, stages: Sequence[ControllerStage]) -> None:
+        super().__init__()
+        self.policy, self.stages = policy, nn.ModuleList(stages)
+        self.sizes = [int(s.state_dim) for s in stages]
+        self.state_dim = 1 + sum(self.sizes)
+
+    def forward(self, obs: torch.Tensor, state: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        first = state[:, :1] < 0.5
+        parts = torch.split(state[:, 1:], self.sizes, dim=1)
+        memories = []
+        for stage, part in zip(self.stages, parts, strict=True):
+            obs, memory = stage.observe(obs, part, first)
+            memories.append(memory)
+        action = self.policy(obs)
+        states = []
+        for stage, memory in zip(reversed(self.stages), reversed(memories), strict=True):
+            action, next_state = stage.act(action, memory)
+            states.append(next_state)
+        started = torch.ones_like(state[:, :1])
+        return action, torch.cat([started, *reversed(states)], dim=1)
 
 
-def export_torch(module: nn.Module, obs_dim: int, path: Path, meta: dict[str, Any]) -> None:
-    """``torch.export`` with a dynamic batch dimension, saved with the metadata."""
-    example = torch.zeros(2, obs_dim)
+def _stages(run: dict[str, Any], methods: Sequence[Any]) -> tuple[list[ControllerStage], int]:
+    """The methods' stages on the run's evaluation env, and the env's own observation size;
+    ValueError for a method that wraps the evaluation env and has no stage."""
+    from agents.runs.evaluate import run_env_kwargs
+
+    env = make_env(run["env"], make_kwargs=run_env_kwargs(run), record_fluctuation=False)
+    try:
+        obs_dim = gym.spaces.flatdim(env.observation_space)
+        stages = []
+        for method in methods:
+            wrapped = apply_methods(env, [method], training=False)
+            if wrapped is env:
+                continue
+            stage = method.export_stage(wrapped)
+            if stage is None:
+                raise ValueError(f"method {method.name!r} wraps the evaluation env "
+                                 f"({type(wrapped).__name__}) and has no export_stage: the "
+                                 f"exported model would not be the controller agents.evaluate "
+                                 f"scores, so it is not exported")
+            stages.append(stage)
+            env = wrapped
+    finally:
+        env.close()
+    return stages, obs_dim
+
+
+def controller_module(run_dir: str | Path, imports: Sequence[str] = ()
+                      ) -> tuple[nn.Module, dict[str, Any]]:
+    """The controller of the run as one eval-mode module (what is exported) and its metadata.
+
+    ``EnvUnitPolicy`` (``obs -> action``) without stateful methods, else ``StatefulPolicy``
+    (``(obs, state) -> (action, next_state)``).
+    """
+    from agents.runs.evaluate import load_policy, run_network
+
+    policy, run = load_policy(run_dir, imports)
+    module: nn.Module = EnvUnitPolicy(policy.actor, policy.low, policy.low + 2 * policy.half)
+    stages, obs_dim = _stages(run, policy.methods)
+    if stages:
+        module = StatefulPolicy(module, stages)
+    record = load_file(Path(run_dir) / POLICY_NAME, POLICY_FORMAT)
+    low = np.asarray(record["action_low"], np.float32)
+    state_dim = int(getattr(module, "state_dim", 0))
+    meta = {"format": "smoothgym-policy-export", "version": 2, "env": run.get("env"),
+            "actor": run.get("actor"), "network": run_network(run),
+            "methods": list(run.get("methods") or []), "step": record.get("step"),
+            "obs_dim": int(obs_dim), "actor_obs_dim": int(record["dims"][0]),
+            "act_dim": int(low.shape[0]), "action_low": low.tolist(),
+            "action_high": np.asarray(record["action_high"], np.float32).tolist(),
+            "inputs": ["obs", "state"] if state_dim else ["obs"],
+            "outputs": ["action", "next_state"] if state_dim else ["action"],
+            "state_dim": state_dim, "action_units": "env"}
+    if state_dim:
+        meta["state"] = ("zeros start an episode; pass each step's next_state as the next "
+                         "step's state")
+    return module.eval(), meta
+
+
+def env_unit_module(run_dir: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+    """:func:`controller_module` (the name of earlier releases)."""
+    return controller_module(run_dir)
+
+
+def _examples(meta: dict[str, Any]) -> tuple[tuple[torch.Tensor, ...], dict[str, Any]]:
     batch = torch.export.Dim("batch")
+    obs = torch.zeros(2, int(meta["obs_dim"]))
+    if not meta["state_dim"]:
+        return (obs,), {"obs": {0: batch}}
+    return (obs, torch.zeros(2, int(meta["state_dim"]))), {"obs": {0: batch},
+                                                             "state": {0: batch}}
+
+
+def export_torch(module: nn.Module, path: Path, meta: dict[str, Any]) -> None:
+    """``torch.export`` with a dynamic batch dimension, saved with the metadata."""
+    args, shapes = _examples(meta)
     with torch.no_grad():
-        program = torch.export.export(module, (example,), dynamic_shapes={"obs": {0: batch}})
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as f:  # a buffer: any file name, not only *.pt2
-            torch.export.save(program, f, extra_files={METADATA_FILE: json.dumps(meta)})
-
-    _atomic(path, write)
+        program = torch.export.export(module, args, dynamic_shapes=shapes)
+    atomic_write(path, lambda f: torch.export.save(
+        program, f, extra_files={METADATA_FILE: json.dumps(meta)}))
 
 
-def export_onnx(module: nn.Module, obs_dim: int, path: Path, meta: dict[str, Any]) -> None:
-    """``torch.onnx.export(dynamo=True)``, input ``obs`` / output ``action``, with metadata."""
+def export_onnx(module: nn.Module, path: Path, meta: dict[str, Any]) -> None:
+    """``torch.onnx.export(dynamo=True)`` with the metadata's input / output names."""
     import onnx
 
-    example = torch.zeros(2, obs_dim)
-    batch = torch.export.Dim("batch")
+    args, shapes = _examples(meta)
     with torch.no_grad():
-        program = torch.onnx.export(module, (example,), dynamo=True, input_names=["obs"],
-                                    output_names=["action"],
-                                    dynamic_shapes={"obs": {0: batch}}, verbose=False)
+        program = torch.onnx.export(module, args, dynamo=True, input_names=meta["inputs"],
+                                    output_names=meta["outputs"], dynamic_shapes=shapes,
+                                    verbose=False)
     model = program.model_proto
     onnx.helper.set_model_props(model, {"smoothgym": json.dumps(meta)})
     onnx.checker.check_model(model)
-    _atomic(path, lambda tmp: onnx.save(model, tmp))
+    atomic_write(path, lambda f: f.write(model.SerializeToString()))
 
 
-def _atomic(path: Path, write: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def read_metadata(path: str | Path, fmt: str) -> dict[str, Any]:
+    """The metadata written into an exported file."""
+    if fmt == "torch":
+        extra = {METADATA_FILE: ""}
+        with open(path, "rb") as f:
+            torch.export.load(f, extra_files=extra)
+        return json.loads(extra[METADATA_FILE])
+    import onnx
+
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    return json.loads(props["smoothgym"])
 
 
 def load_exported(path: str | Path, fmt: str) -> Any:
-    """A callable ``obs (B, obs_dim) float32 ndarray -> actions ndarray`` from an exported file."""
+    """A NumPy callable of an exported file: ``obs -> action`` (a stateless model) or
+    ``(obs, state) -> (action, next_state)`` (float32 arrays, a batch dimension first)."""
     if fmt == "torch":
         with open(path, "rb") as f:
-            program = torch.export.load(f)
-        module = program.module()
+            module = torch.export.load(f).module()
 
-        def run_torch(obs: np.ndarray) -> np.ndarray:
+        def run_torch(*arrays: np.ndarray) -> Any:
             with torch.no_grad():
-                return module(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+                out = module(*(torch.as_tensor(a, dtype=torch.float32) for a in arrays))
+            return tuple(o.numpy() for o in out) if isinstance(out, tuple) else out.numpy()
 
         return run_torch
     import onnxruntime as ort
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
 
-    def run_onnx(obs: np.ndarray) -> np.ndarray:
-        return session.run(None, {"obs": np.asarray(obs, dtype=np.float32)})[0]
+    def run_onnx(*arrays: np.ndarray) -> Any:
+        out = session.run(None, {n: np.asarray(a, np.float32) for n, a in zip(names, arrays,
+                                                                               strict=True)})
+        return out[0] if len(out) == 1 else tuple(out)
 
     return run_onnx
 
 
-def check_observations(meta: dict[str, Any], n: int, seed: int = 0) -> np.ndarray:
-    """``n`` observations to compare on: from the run's env (random actions), else N(0, 1)."""
-    rng = np.random.default_rng(seed)
-    obs_dim = int(meta["obs_dim"])
-    try:
-        import gymnasium as gym
+class ExportedController:
+    """An exported file as a controller of :func:`agents.runs.evaluate.evaluate_policy`.
 
-        import smoothgym  # noqa: F401 - registers the SmoothGym envs
+    Evaluate it on the bare env (no ``methods``: the file holds their wrappers); it keeps
+    the state of a stateful model between steps and starts it at zeros on ``reset``. The
+    runtime loop a deployment writes, in a few lines.
+    """
 
-        env = gym.make(meta["env"])
-    except Exception:  # noqa: BLE001 - any env problem: fall back to synthetic observations
-        return rng.standard_normal((n, obs_dim)).astype(np.float32)
-    rows: list[np.ndarray] = []
-    try:
-        obs, _ = env.reset(seed=int(rng.integers(2**31)))
-        env.action_space.seed(int(rng.integers(2**31)))
-        while len(rows) < n:
-            rows.append(np.asarray(obs, dtype=np.float32).reshape(-1))
-            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            if terminated or truncated:
-                obs, _ = env.reset(seed=int(rng.integers(2**31)))
-    finally:
-        env.close()
-    out = np.stack(rows)
-    if out.shape[1] != obs_dim:
-        return rng.standard_normal((n, obs_dim)).astype(np.float32)
-    return out
+    def __init__(self, path: str | Path, fmt: str) -> None:
+        self.run = load_exported(path, fmt)
+        self.state_dim = int(read_metadata(path, fmt)["state_dim"])
+        self.state: np.ndarray | None = None
 
+    def reset(self) -> None:
+        self.state = None
 
-def python_actions(run_dir: str | Path, obs: np.ndarray) -> np.ndarray:
-    """Actions of ``agents.runs.evaluate.load_policy`` (float64, env units), one observation each."""
-    from agents.runs.evaluate import load_policy
-
-    policy, _ = load_policy(run_dir)
-    return np.stack([policy(o) for o in obs])
+    def act(self, obs: np.ndarray, info: Any) -> np.ndarray:
+        obs = np.asarray(obs, np.float32)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        if not self.state_dim:
+            action = self.run(batch)
+        else:
+            if self.state is None:
+                self.state = np.zeros((batch.shape[0], self.state_dim), np.float32)
+            action, self.state = self.run(batch, self.state)
+        return action[0] if single else action
 
 
-def max_error(run_dir: str | Path, path: str | Path, fmt: str, meta: dict[str, Any],
-              n: int) -> tuple[float, float]:
-    """(largest |exported - Python| over ``n`` observations, the tolerance for it)."""
-    obs = check_observations(meta, n)
-    want = python_actions(run_dir, obs)
-    got = load_exported(path, fmt)(obs).astype(np.float64)
-    half = (np.asarray(meta["action_high"]) - np.asarray(meta["action_low"])) / 2
-    tol = RELATIVE_TOLERANCE * float(np.max(half))
-    return float(np.max(np.abs(got - want))), tol
+@dataclass
+class Decisions:
+    """What the evaluation's controller saw and did at each step of some episodes: the env's
+    observations, the state inputs that reproduce the methods' wrappers, the actor's
+    observations and the executed actions."""
+
+    obs: np.ndarray
+    state: np.ndarray
+    actor_obs: np.ndarray
+    executed: np.ndarray
+    episodes: int
+
+
+class _Recorder(gym.Wrapper):
+    """Records the observations the env gives and the actions it receives."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.obs: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+
+    def reset(self, **kwargs: Any) -> Any:
+        obs, info = self.env.reset(**kwargs)
+        self.obs.append(np.asarray(obs, np.float32).reshape(-1))
+        return obs, info
+
+    def step(self, action: Any) -> Any:
+        self.actions.append(np.asarray(action, np.float64).reshape(-1))
+        out = self.env.step(action)
+        self.obs.append(np.asarray(out[0], np.float32).reshape(-1))
+        return out
+
+
+def evaluation_decisions(run_dir: str | Path, module: nn.Module, n: int, seed: int = 0,
+                         imports: Sequence[str] = ()) -> Decisions:
+    """``n`` steps (fewer if the episodes end early) of evaluation episodes of the run at its
+    training noise, through :func:`~agents.runs.evaluate.evaluate_policy`; ``module`` is the
+    :func:`controller_module` whose stages read the wrappers' states."""
+    from agents.runs.evaluate import evaluate_policy, load_policy, run_env_kwargs
+
+    policy, run = load_policy(run_dir, imports)
+    stages = list(getattr(module, "stages", ()))
+    recorders: list[_Recorder] = []
+    rows: dict[str, list[np.ndarray]] = {"obs": [], "state": [], "actor_obs": [],
+                                         "executed": []}
+    pending: list[Any] = []
+
+    def wrap(env: gym.Env) -> gym.Env:
+        recorders.append(_Recorder(env))
+        return recorders[-1]
+
+    def on_step(step: Any) -> None:
+        recorder = recorders[-1]
+        if pending and step.t > 0:  # the action that answered the previous decision
+            for key, value in zip(("obs", "state", "actor_obs"), pending, strict=True):
+                rows[key].append(value)
+            rows["executed"].append(recorder.actions[-1])
+        pending.clear()
+        started = np.ones(1, np.float32) if step.t > 0 else np.zeros(1, np.float32)
+        parts = [s.state_of(step.env) if step.t > 0 else np.zeros(s.state_dim, np.float32)
+                 for s in stages]
+        pending.extend([recorder.obs[-1], np.concatenate([started, *parts]),
+                        np.asarray(step.obs, np.float32).reshape(-1)])
+
+    env = make_env(run["env"], make_kwargs=run_env_kwargs(run), record_fluctuation=False)
+    limit = getattr(env.spec, "max_episode_steps", None) or n
+    env.close()
+    episodes = max(1, math.ceil(n / limit))
+    evaluate_policy(policy, run["env"], episodes=episodes, obs_noise=run.get("obs_noise"),
+                    seed=seed, make_kwargs=run_env_kwargs(run), methods=policy.methods,
+                    on_step=on_step, wrap=wrap)
+    out = {k: np.stack(v)[:n] for k, v in rows.items()}
+    if not stages:
+        out["state"] = np.zeros((len(out["obs"]), 0), np.float32)
+    return Decisions(out["obs"], out["state"], out["actor_obs"], out["executed"], episodes)
+
+
+def tolerance(module: nn.Module, actor_obs: np.ndarray, half: np.ndarray) -> tuple[float,
+                                                                                   float]:
+    """(the tolerance on |exported - Python|, the Python policy's own float32 error), in env
+    action units.
+
+    The actor runs in float32 in both; their results differ by rounding, by as much as the
+    network amplifies it (LipsNet's division by the Jacobian norm amplifies it). That error is
+    measured as the largest ``|actor_float32 - actor_float64|`` on the actor's observations;
+    the tolerance is :data:`FLOAT32_FACTOR` times it, and at least
+    :data:`RELATIVE_TOLERANCE` of the action half-range.
+    """
+    import copy
+
+    policy = module.policy if isinstance(module, StatefulPolicy) else module
+    x = torch.as_tensor(actor_obs, dtype=torch.float32)
+    with torch.no_grad():
+        a32 = policy.actor(x).double()
+        a64 = copy.deepcopy(policy.actor).double()(x.double())
+    own = float((a32 - a64).abs().mul(torch.as_tensor(half)).max()) if len(x) else 0.0
+    return max(RELATIVE_TOLERANCE * float(np.max(half)), FLOAT32_FACTOR * own), own
 
 
 def check_export_args(run_dir: str | Path, out: str | Path, fmt: str, check: int) -> None:
@@ -214,32 +399,71 @@ def check_export_args(run_dir: str | Path, out: str | Path, fmt: str, check: int
 
 @dataclass
 class ExportResult:
-    """What :func:`export_run` wrote: the file, its metadata and the check against Python
-    (``max_error`` and ``tolerance`` in env action units; None without a check)."""
+    """What :func:`export_run` wrote: the file, its metadata and the check against the
+    evaluation's controller (in env action units; None without a check): ``max_error`` over
+    ``checked`` steps, ``tolerance``, and ``float32_error``, the Python policy's own rounding
+    error the tolerance is scaled from."""
 
     path: Path
     format: str
     meta: dict[str, Any]
     max_error: float | None = None
     tolerance: float | None = None
+    float32_error: float | None = None
+    checked: int = 0
 
     @property
     def matches(self) -> bool:
-        """Whether the exported model matches the Python policy (True without a check)."""
+        """Whether the exported model matches the Python controller (True without a check)."""
         return self.max_error is None or (math.isfinite(self.max_error)
                                           and self.max_error <= float(self.tolerance or 0.0))
 
 
 def export_run(run_dir: str | Path, out: str | Path, fmt: str = "torch", *,
-               check: int = 1000) -> ExportResult:
-    """Export the run's policy to ``out`` (``fmt``: ``"torch"`` or ``"onnx"``), then compare
-    the written file with the Python policy on ``check`` observations (0: no check)."""
+               check: int = 1000, imports: Sequence[str] = ()) -> ExportResult:
+    """Export the run's controller to ``out`` (``fmt``: ``"torch"`` or ``"onnx"``), then
+    compare the written file with the controller ``agents.evaluate`` runs on ``check`` steps
+    of evaluation episodes (0: no check). ``imports``: modules registering a custom actor or
+    method of the run."""
     check_export_args(run_dir, out, fmt, check)
-    module, meta = env_unit_module(run_dir)
+    module, meta = controller_module(run_dir, imports)
     out = Path(out)
-    export = export_torch if fmt == "torch" else export_onnx
-    export(module, int(meta["obs_dim"]), out, meta)
+    with quiet_export_warnings():
+        (export_torch if fmt == "torch" else export_onnx)(module, out, meta)
     result = ExportResult(out, fmt, meta)
     if check:
-        result.max_error, result.tolerance = max_error(run_dir, out, fmt, meta, check)
+        seen = evaluation_decisions(run_dir, module, check, imports=imports)
+        run = load_exported(out, fmt)
+        got = run(seen.obs, seen.state)[0] if meta["state_dim"] else run(seen.obs)
+        half = (np.asarray(meta["action_high"], np.float64)
+                - np.asarray(meta["action_low"], np.float64)) / 2
+        result.tolerance, result.float32_error = tolerance(module, seen.actor_obs, half)
+        result.max_error = float(np.max(np.abs(got.astype(np.float64) - seen.executed)))
+        result.checked = len(seen.obs)
     return result
+
+
+#: Known, harmless messages of the exporters (torch.onnx's registry without torchvision, a
+#: pytree deprecation inside torch.export's serialisation, the ONNX exporter's note that the
+#: inputs share one batch dimension): kept out of the output.
+QUIET_LOGGERS = ("torch.onnx._internal.exporter._registration",)
+QUIET_WARNINGS = ((r".*isinstance\(treespec, LeafSpec\)` is deprecated", FutureWarning),
+                  (r"# The axis name: batch will not be used", UserWarning))
+
+
+@contextlib.contextmanager
+def quiet_export_warnings() -> Iterator[None]:
+    """Silence :data:`QUIET_LOGGERS` and :data:`QUIET_WARNINGS` (known third-party noise of
+    ``torch.export`` / ``torch.onnx.export``) for the duration; everything else still shows."""
+    loggers = [logging.getLogger(name) for name in QUIET_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    with warnings.catch_warnings():
+        for message, category in QUIET_WARNINGS:
+            warnings.filterwarnings("ignore", message=message, category=category)
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        try:
+            yield
+        finally:
+            for lg, level in zip(loggers, levels, strict=True):
+                lg.setLevel(level)

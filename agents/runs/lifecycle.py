@@ -308,7 +308,7 @@ class Run:
         last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
                 "step": a.global_step, "eval": a.global_step}
         bar = tqdm(total=total, initial=a.global_step, unit="step", disable=not progress,
-                   dynamic_ncols=True, desc=f"{run.actor} on {run.env}")
+                   dynamic_ncols=True, desc=f"{run.network} on {run.env}")
 
         def callback(agent: Any, finished: list[dict[str, float]]) -> bool:
             now = time.perf_counter()
@@ -361,7 +361,7 @@ class Run:
                                  obs_noise=run.obs_noise, seed=int(run.eval_seed),
                                  methods=policy.methods, score_all_steps=run.score_all_steps,
                                  make_kwargs=run.evaluation_env_kwargs)
-        payload = {"env": run.env, "actor": run.actor,
+        payload = {"env": run.env, "actor": run.actor, "network": run.network,
                    "methods": [m.record() for m in run.methods],
                    "env_kwargs": run.evaluation_env_kwargs,
                    "step": self.agent.global_step, "episodes": run.eval_episodes,
@@ -383,7 +383,7 @@ def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | N
     if signum is not None:
         return result
     if echo is not None:
-        echo(f"\ntrained {run.actor} on {run.env} for {step} steps in {minutes:.1f} min; "
+        echo(f"\ntrained {run.network} on {run.env} for {step} steps in {minutes:.1f} min; "
              f"run directory: {run_obj.dir}")
     evaluated = run_obj.final_evaluation()
     if evaluated is not None:

@@ -24,7 +24,10 @@ TB_DIR = "tb"
 
 #: progress.csv columns (empty cell = not applicable, e.g. k_* for an MLP actor; p_hat to
 #: constraint_weight are SPIL's chance-constraint scalars, agents.algorithms.spil).
-CSV_COLUMNS = ("step", "episode", "return", "length", "terminated", "fluctuation", "sm",
+#: ``return`` is the env's own return; ``penalty`` the reward penalty subtracted in the
+#: episode (``--method action-penalty``: the agent learned from ``return - penalty``).
+CSV_COLUMNS = ("step", "episode", "return", "penalty", "length", "terminated", "fluctuation",
+               "sm",
                "critic_loss", "actor_loss", "k_mean", "k_std", "k_min", "k_max",
                "p_hat", "multiplier", "multiplier_integral", "reward_weight",
                "constraint_weight", "steps_per_s", "time_s")
@@ -79,7 +82,7 @@ class RunLogger:
         self.progress.write(row)
         if self.tb is not None:
             step = int(row["step"])
-            for key in ("return", "length", "fluctuation", "sm"):
+            for key in ("return", "penalty", "length", "fluctuation", "sm"):
                 if key in row:
                     self.tb.add_scalar(f"episode/{key}", row[key], step)
 
