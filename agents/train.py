@@ -5,8 +5,9 @@
 
 A thin shell over the run API (:mod:`agents.runs`): the flags are the run options
 (:mod:`agents.runs.options`, one per :class:`~agents.runs.config.RunConfig` field, algorithm
-config field and actor option), resolved by :func:`~agents.runs.config.resolve_options`
-(defaults < the env's paper preset < ``--config FILE`` < the flags given), then trained by
+config field and actor option), resolved by :func:`~agents.runs.options.resolve_run`
+(defaults < the env's table in ``agents/hyperparams/<algo>.toml`` or ``--hyperparams FILE`` <
+``--config FILE`` < the flags given), then trained by
 :func:`~agents.runs.lifecycle.train_run`, or continued by
 :func:`~agents.runs.lifecycle.resume_run` with ``--resume OUT``. Prints return and fluctuation
 side by side at the end. Every argument and output path is checked before any work starts: a
@@ -27,13 +28,22 @@ from pathlib import Path
 from typing import Any
 
 import agents.methods  # noqa: F401  (registers the built-in smoothing methods)
+from agents.algorithms import ALGORITHMS
 from agents.algorithms.envs import describe_scoring
 from agents.methods import method_class, method_names
 from agents.networks.actors import actor_names
-from agents.runs.config import resolve_options
+from agents.runs.config import ALGO_KEYS
 from agents.runs.evaluate import format_table, noise_label
+from agents.runs.hyperparams import read_tables
 from agents.runs.lifecycle import resume_run, train_run
-from agents.runs.options import add_run_arguments, canonical_cli_options, read_config_file
+from agents.runs.options import (
+    add_run_arguments,
+    canonical_cli_options,
+    env_hyperparams,
+    option_table,
+    read_config_file,
+    resolve_run,
+)
 
 __all__ = ["build_parser", "main"]
 
@@ -58,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(p, groups, actors=actor_names())
     run.add_argument("--list-methods", action="store_true", dest="list_methods",
                      help="list the smoothing methods, their papers and options, and exit")
+    run.add_argument("--list-hyperparams", action="store_true", dest="list_hyperparams",
+                     help="list the env ids of the hyperparameter file (--hyperparams, default "
+                          "the shipped file of --algo) and exit; with --env, print that env's "
+                          "table for --actor as TOML (a [train] table or --config file)")
     run.add_argument("--out", type=Path, help="run directory (default: runs/<env>__<actor>"
                                               "__s<seed>__<time>); must not hold a run already")
     run.add_argument("--overwrite", action="store_true", dest="overwrite",
@@ -80,6 +94,43 @@ def list_methods() -> str:
                          if f.default is not dataclasses.MISSING) or "no options"
         lines.append(f"{name:<16} {cls.paper}\n{'':<16} options: {opts}")
     return "\n".join(lines) if lines else "no smoothing methods registered"
+
+
+def list_hyperparams(algo: str = "td3", spec: str | Path | None = None,
+                       env: str | None = None, actor: str | None = None) -> str:
+    """``--list-hyperparams``: the file's env ids, each with its keys and source; with
+    ``env``, that env's table for ``actor`` as TOML in the run options' keys (a table that
+    works as a sweep's ``[train]`` or a ``--config`` file), with the algorithm's defaults
+    for the keys it does not set shown as comments."""
+    label, tables = read_tables(spec, algo)
+    if not tables:
+        return f"no hyperparameter file for --algo {algo}" if spec is None else \
+            f"--hyperparams {spec}: no table"
+    if env is None:
+        lines = [f"# {label}: {len(tables)} env ids (--list-hyperparams --env ID [--actor "
+                 f"NAME] shows one table)"]
+        for name, table in tables.items():
+            keys = [*table["options"], *(f"actors.{a}" for a in table["actors"])]
+            lines.append(f"{name}: {', '.join(keys) or '(the defaults)'}")
+            if table["source"]:
+                lines.append(f"    {table['source']}")
+        return "\n".join(lines)
+    if env not in tables:
+        raise ValueError(f"--hyperparams {label} has no table for {env}; its env ids: "
+                         f"{', '.join(tables)}")
+    table = env_hyperparams(env, algo, spec)
+    assert table is not None
+    actor = actor or "mlp"
+    raw = {**tables[env]["options"], **tables[env]["actors"].get(actor, {})}
+    lines = [f"# {env}, --algo {algo}, --actor {actor}: {table.describe()}"]
+    lines += [f"{key} = {json.dumps(value)}" for key, value in raw.items()]
+    defaults = ALGORITHMS[algo].classes()[1]().to_dict()
+    shown = {option_table()[k].dest for k in raw if k in option_table()}
+    rest = [f"# {ALGO_KEYS.get(k, k)} = {json.dumps(v)}" for k, v in defaults.items()
+            if k not in shown]
+    if rest:
+        lines += [f"# the other {algo} values: the defaults", *rest]
+    return "\n".join(lines)
 
 
 def _print_result(result: Any) -> int:
@@ -117,6 +168,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if given.pop("list_methods", False):
         print(list_methods())
         return 0
+    if given.pop("list_hyperparams", False):
+        try:
+            print(list_hyperparams(given.get("algo", "td3"), given.get("hyperparams"),
+                                     given.get("env"), given.get("actor")))
+        except ValueError as exc:
+            parser.exit(2, f"{parser.prog}: error: {exc}\n")
+        return 0
     process = {"progress": given.pop("progress", True),
                "tensorboard": given.pop("tensorboard", True),
                "threads": given.pop("threads", 1), "echo": print}
@@ -134,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             out = given.pop("out", None)
             overwrite = bool(given.pop("overwrite", False))
-            result = train_run(resolve_options(given), out, overwrite=overwrite, **process)
+            result = train_run(resolve_run(given), out, overwrite=overwrite, **process)
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except KeyError as exc:  # a run configuration without a required entry

@@ -18,7 +18,9 @@ seeds (:mod:`agents.analysis.stats`):
   else ``mlp``), in return (higher is better) and in fluctuation (lower is better), per cell and
   averaged over cells (stratified bootstrap);
 - figures: return vs fluctuation per env and noise level with CI whiskers and the Pareto front,
-  return and fluctuation vs noise level per method, learning curves with bands.
+  return and fluctuation vs noise level per method, learning curves with bands (training
+  episodes, and the periodic evaluations of ``eval.csv`` when the runs have them;
+  :mod:`agents.analysis.curves`).
 
 ``--format csv`` and ``--format json`` write every number the Markdown shows.
 """
@@ -37,6 +39,12 @@ from typing import Any
 import numpy as np
 
 from agents.analysis import stats
+from agents.analysis.curves import (  # noqa: F401  (band, moving_mean: their former home)
+    band,
+    draw_curves,
+    learning_curves,
+    moving_mean,
+)
 from agents.sweep.state import EVAL_FILE, STATUS_FILE, SWEEP_FILE
 
 METRICS = ("return", "fluctuation")
@@ -192,8 +200,11 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
     conf = f"{numbers['confidence'] * 100:g} %"
     lines = [f"# Sweep report: {data.name}", ""]
     n_points = sum(len(v) for v in data.run_dirs.values())
-    lines.append(f"{n_points} runs: {len(data.rows)} methods x {len(data.envs)} env(s) x seeds; "
-                 f"baseline: {numbers['baseline'] or 'none'}.")
+    seeds = sorted({len(v) for v in data.run_dirs.values()})
+    per = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
+    lines.append(f"{n_points} runs: {len(data.rows)} methods x {len(data.envs)} env(s) x {per} "
+                 f"seed{'s' if seeds != [1] else ''}; baseline: "
+                 f"{numbers['baseline'] or 'none'}.")
     if data.missing:
         lines += ["", f"**{len(data.missing)} run(s) without results** (left out of every "
                       f"number below):", ""]
@@ -268,7 +279,8 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
                           f"bootstrap; Agarwal et al. 2021).*"]
     for title, key in (("Return vs fluctuation (Pareto front)", "pareto"),
                        ("Return and fluctuation vs noise level", "noise"),
-                       ("Learning curves", "learning")):
+                       ("Learning curves", "learning"),
+                       ("Evaluation curves (eval.csv)", "eval")):
         if figures.get(key):
             lines += ["", f"## {title}", ""]
             lines += [f"![{key} {i}]({f})" for i, f in enumerate(figures[key])]
@@ -352,12 +364,12 @@ def _noise_x(labels: Sequence[str]) -> tuple[list[float], bool]:
 
 
 def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dict[str, list[Path]]:
-    """Write the PNGs; returns their paths by kind (pareto, noise, learning)."""
+    """Write the PNGs; returns their paths by kind (pareto, noise, learning, eval)."""
     plt = _plt()
     fig_dir.mkdir(parents=True, exist_ok=True)
     by = {(s["env"], s["noise"], s["method"], s["metric"]): s for s in numbers["summaries"]}
     colors = {r: f"C{i % 10}" for i, r in enumerate(data.rows)}
-    out: dict[str, list[Path]] = {"pareto": [], "noise": [], "learning": []}
+    out: dict[str, list[Path]] = {"pareto": [], "noise": [], "learning": [], "eval": []}
     conf = f"{numbers['confidence'] * 100:g} %"
     for env in data.envs:
         levels = data.noise[env]
@@ -422,91 +434,22 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
             plt.close(fig)
             out["noise"].append(path)
 
-        curves = {r: learning_curves(data.run_dirs.get((env, r), [])) for r in data.rows}
-        if any(c is not None for c in curves.values()):
+        for source, key in (("train", "learning"), ("eval", "eval")):
+            curves = {r: learning_curves(data.run_dirs.get((env, r), []), source=source)
+                      for r in data.rows}
+            if all(c is None for c in curves.values()):
+                continue
             fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-            for r, c in curves.items():
-                if c is None:
-                    continue
-                for ax, metric in zip(axes, METRICS, strict=True):
-                    grid, per_seed = c[0], c[1][metric]
-                    mid, lo, hi = band(per_seed, confidence=numbers["confidence"])
-                    ax.plot(grid, mid, color=colors[r], label=r)
-                    ax.fill_between(grid, lo, hi, color=colors[r], alpha=0.2)
-            for ax, metric in zip(axes, METRICS, strict=True):
-                ax.set_xlabel("env step")
-                ax.set_ylabel(f"training episode {metric}")
-                ax.grid(alpha=0.3)
-            axes[0].legend(fontsize=7)
-            fig.suptitle(f"{_short(env)}: training episodes (moving mean of 10), IQM over "
-                         f"seeds, {conf} bootstrap band")
+            draw_curves(axes, curves, colors, confidence=numbers["confidence"], source=source)
+            what = "training episodes (moving mean of 10)" if source == "train" else \
+                "periodic evaluations (eval.csv)"
+            fig.suptitle(f"{_short(env)}: {what}, IQM over seeds, {conf} bootstrap band")
             fig.tight_layout()
-            path = fig_dir / f"learning_{slug}.png"
+            path = fig_dir / f"{key}_{slug}.png"
             fig.savefig(path, dpi=110)
             plt.close(fig)
-            out["learning"].append(path)
+            out[key].append(path)
     return out
-
-
-def learning_curves(run_dirs: Sequence[Path], points: int = 50,
-                    window: int = 10) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
-    """Per seed, the moving mean of training-episode return and fluctuation on a step grid.
-
-    Returns ``(grid, {metric: array (seeds, points)})`` with NaN where a run has not reached
-    that step, or None without any progress.csv rows.
-    """
-    runs = []
-    for d in run_dirs:
-        try:
-            with (d / "progress.csv").open() as f:
-                rows = list(csv.DictReader(f))
-        except OSError:
-            continue
-        rows = [r for r in rows if r.get("step") and r.get("return")]
-        if not rows:
-            continue
-        step = np.array([float(r["step"]) for r in rows])
-        vals = {}
-        for metric in METRICS:
-            v = np.array([float(r[metric]) if r.get(metric) else np.nan for r in rows])
-            vals[metric] = moving_mean(v, window)
-        runs.append((step, vals))
-    if not runs:
-        return None
-    grid = np.linspace(0, max(s[-1] for s, _ in runs), points)
-    out = {}
-    for metric in METRICS:
-        arr = np.full((len(runs), points), np.nan)
-        for k, (step, vals) in enumerate(runs):
-            inside = (grid >= step[0]) & (grid <= step[-1])
-            arr[k, inside] = np.interp(grid[inside], step, vals[metric])
-        out[metric] = arr
-    return grid, out
-
-
-def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
-    """Mean of the last ``window`` values at each index (fewer at the start).
-
-    >>> moving_mean(np.array([1.0, 3.0, 5.0, 7.0]), 2).tolist()
-    [1.0, 2.0, 4.0, 6.0]
-    """
-    c = np.concatenate([[0.0], np.cumsum(values)])
-    idx = np.arange(1, len(values) + 1)
-    start = np.maximum(0, idx - window)
-    return (c[idx] - c[start]) / (idx - start)
-
-
-def band(per_seed: np.ndarray, *, confidence: float) -> tuple[np.ndarray, ...]:
-    """IQM and bootstrap CI across seeds at every grid step (NaN where no seed has a value)."""
-    mid, lo, hi = (np.full(per_seed.shape[1], np.nan) for _ in range(3))
-    finite = np.isfinite(per_seed)
-    for pattern in {tuple(col) for col in finite.T if col.any()}:  # columns with the same seeds
-        seeds = np.array(pattern)
-        cols = (finite.transpose() == seeds[None, :]).all(axis=1)
-        m, low, high = stats.iqm_ci_columns(per_seed[seeds][:, cols],
-                                            confidence=confidence)
-        mid[cols], lo[cols], hi[cols] = m, low, high
-    return mid, lo, hi
 
 
 def write_report(sweep_dir: str | Path, *, fmt: str = "md", out: str | Path | None = None,

@@ -3,9 +3,10 @@ resolves one from the options a user gives (the command line, a sweep point, a c
 :func:`agents.runs.options.make_run_config` from a table of the options' names).
 
 Resolution order: the defaults of :class:`RunConfig` and of the algorithm's config (TD3: the
-paper's table 13, INFADP: table 9, SPIL: table 10) < the env's paper preset for the actor and,
-for TD3, the env's TD3 overrides (:mod:`agents.runs.presets`; ``paper_defaults`` drops the
-latter) < the options given. ``config.json`` is :meth:`RunConfig.to_dict`; a run read back
+paper's table 13, INFADP: table 9, SPIL: table 10) < the env's table in the algorithm's
+hyperparameter file (``agents/hyperparams/<algo>.toml``, :mod:`agents.runs.hyperparams`: the
+actor's options on the env and the algorithm's values that differ there; ``paper_defaults``
+drops the latter) < the options given. ``config.json`` is :meth:`RunConfig.to_dict`; a run read back
 with :meth:`RunConfig.from_dict` equals the one written.
 
     >>> from agents.runs import make_run_config
@@ -26,22 +27,19 @@ import subprocess
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agents.algorithms import ALGORITHMS, config_fields
 from agents.methods.registry import MethodSpec, parse_methods, trained_network
 from agents.networks.actors import actor_spec, resolve_actor_options
-from agents.runs.presets import (
-    preset_options,
-    preset_source,
-    preset_td3_options,
-    preset_td3_source,
-)
 from agents.utils import jsonable
 from smoothgym import validation
 from smoothgym.noise import NoiseSpec
+
+if TYPE_CHECKING:
+    from agents.runs.hyperparams import EnvHyperparams
 
 __all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig",
            "resolve_options", "versions"]
@@ -262,14 +260,20 @@ def actor_overrides(given: Mapping[str, Any]) -> dict[str, Any]:
             **dict(given.get("actor_option") or {})}
 
 
-def resolve_options(given: Mapping[str, Any]) -> RunConfig:
+def resolve_options(given: Mapping[str, Any],
+                    hyperparams: EnvHyperparams | None = None) -> RunConfig:
     """The full configuration of a new run from canonical options (dest -> value, as
     :func:`agents.runs.options.options_from_mapping` and the command line give them);
-    ValueError naming the first bad option, before anything is built. From a table of the
-    options' own names, :func:`agents.runs.options.make_run_config`."""
+    ValueError naming the first bad option, before anything is built.
+
+    ``hyperparams`` is the env's table (:mod:`agents.runs.hyperparams`): its options for the
+    run's actor come under the given ones, and config.json's ``preset`` names it. Its other
+    options are merged into ``given`` by :func:`agents.runs.options.resolve_run`, which is
+    what the command line, the sweeps and :func:`~agents.runs.options.make_run_config` call.
+    """
     if not given.get("env"):
         raise ValueError("--env is required for a new run (or --resume OUT to continue one)")
-    env_id, actor = given["env"], given.get("actor", "mlp")
+    actor = given.get("actor", "mlp")
     actor_spec(actor)  # unknown actor -> ValueError listing the valid names
     algo = given.get("algo", "td3")
     if algo not in ALGORITHMS:
@@ -281,26 +285,28 @@ def resolve_options(given: Mapping[str, Any]) -> RunConfig:
     if foreign:
         raise ValueError(f"{_flag(foreign[0])} does not apply to --algo {algo} (it is a "
                          f"flag of {', '.join(shared[foreign[0]])})")
-    td3_preset = {} if given.get("paper_defaults") or algo != "td3" else \
-        preset_td3_options(env_id)
-    algo_config = config_cls(**{**td3_preset, **{k: given[k] for k in own if k in given}})
+    algo_config = config_cls(**{k: given[k] for k in own if k in given})
     allowed = set(actor_spec(actor).defaults)
+    preset = {} if hyperparams is None else dict(hyperparams.actors.get(actor, {}))
+    where = "" if hyperparams is None else f" ({hyperparams.file} [{hyperparams.env}])"
+    for key in preset:
+        if key not in allowed:
+            raise ValueError(f"actor option {key}{where} does not apply to actor {actor!r} "
+                             f"(its options: {', '.join(sorted(allowed)) or 'none'})")
     overrides = actor_overrides(given)
     for key in overrides:
         if key not in allowed:
             flag = ACTOR_FLAGS.get(key, f"--actor-option {key}")
             raise ValueError(f"{flag} does not apply to actor {actor!r} "
                              f"(its options: {', '.join(sorted(allowed)) or 'none'})")
-    options = resolve_actor_options(actor, {**preset_options(env_id, actor), **overrides})
+    preset = {k: _option_value(k, v) for k, v in preset.items()}
+    options = resolve_actor_options(actor, {**preset, **overrides})
     run_keys = {f.name for f in fields(RunConfig) if "cli" in f.metadata}
     values = {k: given[k] for k in run_keys if k in given and given[k] is not None
               or k == "eval_obs_noise" and k in given}
-    source = preset_source(env_id)
-    if td3_preset:
-        td3_source = f"TD3: {preset_td3_source(env_id)}"
-        source = f"{source}; {td3_source}" if source else td3_source
     return RunConfig(**values, actor_options=jsonable(options),
-                     methods=parse_methods(given.get("method")), preset=source,
+                     methods=parse_methods(given.get("method")),
+                     preset=None if hyperparams is None else hyperparams.describe(),
                      algo_config=algo_config, versions=versions())
 
 
@@ -328,8 +334,9 @@ def check_resume_options(given: Mapping[str, Any], run: RunConfig) -> None:
             saved, value = run.obs_noise, NoiseSpec(value, "--obs-noise").value
         elif key == "method":
             saved, value = run.methods, parse_methods(value)
-        elif key in ("paper_defaults", "config_file"):
-            flag = "--config" if key == "config_file" else "--paper-defaults"
+        elif key in ("paper_defaults", "config_file", "hyperparams"):
+            flag = {"config_file": "--config", "paper_defaults": "--paper-defaults",
+                    "hyperparams": "--hyperparams"}[key]
             raise ValueError(f"--resume continues a run with its own configuration; do not "
                              f"give {flag}")
         else:

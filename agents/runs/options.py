@@ -28,10 +28,12 @@ from typing import Any
 
 from agents.algorithms import ALGORITHMS, config_fields
 from agents.runs.config import ALGO_KEYS, PROCESS_KEYS, RunConfig, resolve_options
+from agents.runs.hyperparams import NOT_IN_TABLES, EnvHyperparams, read_tables
 from smoothgym.noise import PAPER, NoiseSpec
 
-__all__ = ["Option", "add_run_arguments", "make_run_config", "option_table",
-           "options_from_mapping", "parse_env_kwargs", "read_config_file"]
+__all__ = ["Option", "add_run_arguments", "env_hyperparams", "make_run_config",
+           "option_table", "options_from_mapping", "parse_env_kwargs", "read_config_file",
+           "resolve_run"]
 
 
 @dataclass(frozen=True)
@@ -168,8 +170,13 @@ PROCESS_OPTIONS = (
     Option("method", "method", "methods", "smoothing method(s) NAME or NAME:key=value,... "
            "(see --list-methods); several combine, their loss terms add up"),
     Option("paper_defaults", "paper_defaults", "switch",
-           "TD3 hyperparameters of the paper's table 13 everywhere, without the env's preset "
-           "overrides (actor presets still apply)"),
+           "the algorithm's defaults (td3: the paper's table 13) everywhere, without the "
+           "env's table's algorithm values (its actor options still apply)"),
+    Option("hyperparams", "hyperparams", "str",
+           "the per-env hyperparameter file whose table for --env the run uses (flags "
+           "override it): td3, infadp or spil (the shipped agents/hyperparams/NAME.toml), a "
+           "TOML file of that layout, or none (default: the shipped file of --algo; see "
+           "--list-hyperparams)"),
     Option("threads", "threads", "int", "torch CPU threads (default: 1, fastest for small "
                                         "networks)", "process"),
     Option("progress", "progress", "bool", "progress bar (--no-progress: none)", "process"),
@@ -532,4 +539,58 @@ def make_run_config(options: Mapping[str, Any]) -> RunConfig:
     if process:
         raise ValueError(f"{', '.join(process)}: how to run, not what to compute; pass "
                          f"{'them' if len(process) > 1 else 'it'} to train_run")
-    return resolve_options(given)
+    return resolve_run(given)
+
+
+# -- per-env hyperparameter files ------------------------------------------------------------------
+
+
+def env_hyperparams(env: str, algo: str = "td3", spec: str | Path | None = None
+                    ) -> EnvHyperparams | None:
+    """The table of ``env`` in hyperparameter file ``spec`` (None: the shipped file of
+    ``algo``; ``"none"``: no table), its values checked as run options; None if the file has
+    no table for ``env``. ValueError naming the file, the table and the key."""
+    label, tables = read_tables(spec, algo)
+    table = tables.get(env)
+    if table is None:
+        return None
+    where = f"--hyperparams {label} [{env}]"
+
+    def reserved(key: str) -> str | None:
+        return f"{where}: {key} chooses the table or how to run; it cannot be in one" \
+            if key in NOT_IN_TABLES else None
+
+    def key(dest: str) -> str:
+        return flag_of(dest)[2:].replace("-", "_")
+
+    options = options_from_mapping(table["options"], where, reserved)
+    own = {f.name for f in fields(ALGORITHMS[algo].classes()[1])}
+    foreign = sorted(k for k in options if k in config_fields() and k not in own)
+    if foreign:
+        raise ValueError(f"{where}: {key(foreign[0])} does not apply to --algo {algo}")
+    actor_dests, actors = {opt.dest for opt in ACTOR_OPTIONS}, {}
+    for name, values in table["actors"].items():
+        actors[name] = converted = options_from_mapping(values, f"{where} actors.{name}")
+        converted.update(converted.pop("actor_option", {}))
+        other = sorted(k for k in converted if k not in actor_dests and
+                       k in {o.dest for o in option_table().values()})
+        if other:
+            raise ValueError(f"{where} actors.{name}: {key(other[0])} is not an actor option; "
+                             f"put it in the table itself")
+    return EnvHyperparams(env, label, table["source"], options, actors)
+
+
+def resolve_run(given: Mapping[str, Any]) -> RunConfig:
+    """The configuration of a new run from canonical options: the env's hyperparameter table
+    (``given["hyperparams"]``, default the shipped file of the algorithm) under ``given``,
+    then :func:`agents.runs.config.resolve_options`. With ``paper_defaults`` the table's
+    algorithm values are left out (its actor options stay)."""
+    env, algo = given.get("env"), given.get("algo", "td3")
+    table = None
+    if env and algo in ALGORITHMS:
+        table = env_hyperparams(env, algo, given.get("hyperparams"))
+    if table is not None:
+        skip = set(config_fields()) if given.get("paper_defaults") else set()
+        given = {**{k: v for k, v in table.options.items() if k not in skip}, **given}
+    return resolve_options(given, table)
+

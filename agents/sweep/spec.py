@@ -15,7 +15,7 @@ A spec (see docs/sweeps.md)::
     episodes = 20
     obs_noise = [0, 0.1, 0.2]
 
-Every point is checked with the checks its run makes (:func:`agents.runs.config.resolve_options`,
+Every point is checked with the checks its run makes (:func:`agents.runs.options.resolve_run`,
 :class:`agents.runs.EvalProtocol`, the envs built with their keyword arguments) before
 anything runs. Its directory is ``<env>__<row>__s<seed>__<hash>``, the hash being that of the
 point's training options, so a changed option is a new point and an unchanged one is found
@@ -34,9 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.runs.config import RunConfig, resolve_options
+from agents.runs.config import RunConfig
 from agents.runs.evaluate import EvalProtocol, check_env_kwargs
-from agents.runs.options import options_from_mapping
+from agents.runs.options import options_from_mapping, resolve_run
 from agents.utils import tomllib
 from smoothgym import validation
 
@@ -287,7 +287,7 @@ def run_config(options: Mapping[str, Any]) -> RunConfig:
     given.setdefault("eval_episodes", 0)
     check_env(str(given.get("env", "")))
     try:
-        config = resolve_options(given)
+        config = resolve_run(given)
     except (ValueError, TypeError) as exc:
         raise SpecError(f"[train]/[grid]: {exc}") from None
     for key in ("env_kwargs", "eval_env_kwargs"):
