@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["NONE", "NOT_IN_TABLES", "RESERVED", "SHIPPED", "EnvHyperparams", "read_tables", "shipped_names"]
+__all__ = ["NONE", "NOT_IN_TABLES", "RESERVED", "SHIPPED", "EnvHyperparams", "read_tables",
+           "shipped_names"]
 
 #: ``--hyperparams none``: no table (the algorithm's and the actors' own defaults).
 NONE = "none"
