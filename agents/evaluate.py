@@ -8,6 +8,7 @@ paper noise, e.g. table 15's for DeepMind Control) or ``train`` (the run's own t
 the default). ``--env-kwargs JSON`` passes keyword arguments to the evaluation env's
 ``gym.make`` (e.g. ``'{"init_low": -0.5, "init_high": 0.5}'``: the double integrator's starts
 U[-0.5, 0.5]^2; ``'{"init_errors": [0, 0, 0, 0]}'``: the vehicles start on the reference).
+``--record-video DIR`` writes a video of every episode (the same episodes, the same scores).
 """
 
 from __future__ import annotations
@@ -18,7 +19,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from agents.runs.config import DEFAULT_EVAL_SEED
-from agents.runs.evaluate import TRAIN_NOISE, EvalProtocol, evaluate_run, format_table
+from agents.runs.evaluate import (
+    TRAIN_NOISE,
+    EvalProtocol,
+    constant_action_note,
+    evaluate_run,
+    format_table,
+)
 from agents.runs.files import check_output_file, write_json_safely
 from agents.runs.options import parse_env_kwargs, parse_noise_word
 
@@ -62,6 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="import MODULE first (one that registers the run's custom actor or "
                         "method); may be repeated")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write results here")
+    p.add_argument("--record-video", type=Path, default=None, metavar="DIR",
+                   help="write a video of every episode to DIR (rgb_array rendering, "
+                        "gymnasium's RecordVideo; needs the 'video' extra; headless MuJoCo: "
+                        "MUJOCO_GL=egl)")
     return p
 
 
@@ -81,10 +92,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 seed=args.seed, env_kwargs=args.env_kwargs,
                                 score_all_steps=args.score_all_steps,
                                 imports=tuple(args.imports))
-        evaluation = evaluate_run(args.run_dir, protocol)
+        evaluation = evaluate_run(args.run_dir, protocol, record_video=args.record_video)
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     print(format_table(evaluation.rows, evaluation.title))
+    note = constant_action_note([r for _, r in evaluation.rows])
+    if note:
+        print(note)
+    if args.record_video is not None:
+        print(f"{len(evaluation.payload['videos'])} video(s) in {args.record_video}")
     if args.json is not None and write_json_safely(evaluation.payload, args.json) != args.json:
         return 1
     return 0

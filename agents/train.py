@@ -33,7 +33,7 @@ from agents.algorithms.envs import describe_scoring
 from agents.methods import method_class, method_names
 from agents.networks.actors import actor_names
 from agents.runs.config import ALGO_KEYS
-from agents.runs.evaluate import format_table, noise_label
+from agents.runs.evaluate import constant_action_note, format_table, noise_label
 from agents.runs.hyperparams import read_tables
 from agents.runs.lifecycle import resume_run, train_run
 from agents.runs.options import (
@@ -147,6 +147,9 @@ def _print_result(result: Any) -> int:
                            f"{describe_scoring(run.env, run.score_all_steps)}"
                            + (f", env kwargs {json.dumps(run.evaluation_env_kwargs)}"
                               if run.evaluation_env_kwargs else "") + ":"))
+        note = constant_action_note([ev])
+        if note:
+            print(note)
         if not math.isfinite(ev.return_mean):
             return 1
     return 0

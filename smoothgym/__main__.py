@@ -7,12 +7,32 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import gymnasium as gym
 
 import smoothgym
+
+#: Loggers of third-party packages whose known notices at make time are not this listing's
+#: business (dm_control's MJCF deprecation notices go to absl's logger).
+QUIET_LOGGERS = ("absl",)
+
+
+@contextlib.contextmanager
+def _quiet_third_party() -> Iterator[None]:
+    """Lower :data:`QUIET_LOGGERS` to errors while the envs are made."""
+    loggers = [logging.getLogger(name) for name in QUIET_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
 
 
 def _describe(env_id: str, make: bool) -> str:
@@ -42,8 +62,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     list_cmd.add_argument("--no-make", action="store_true", help="do not make the envs")
     args = parser.parse_args(argv)
     if args.command == "list":
-        for env_id in smoothgym.registered_ids():
-            print(_describe(env_id, make=not args.no_make))
+        with _quiet_third_party():
+            for env_id in smoothgym.registered_ids():
+                print(_describe(env_id, make=not args.no_make))
     return 0
 
 

@@ -53,9 +53,11 @@ def test_import_does_not_pull_heavy_dependencies() -> None:
 
 
 def test_cli_list_prints_ids_and_spaces() -> None:
-    out = subprocess.run(
+    done = subprocess.run(
         [sys.executable, "-m", "smoothgym", "list"], capture_output=True, text=True, check=True
-    ).stdout
+    )
+    out = done.stdout
     for env_id in CONTROL_IDS:
         assert env_id in out
     assert "Box(-0.4, 0.4, (1,), float32)" in out and "Box(-5.0, 5.0, (1,), float32)" in out
+    assert "WARNING" not in done.stderr  # dm_control's known notices are kept quiet

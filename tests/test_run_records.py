@@ -86,3 +86,22 @@ def test_a_run_recorded_before_the_network_field_reads_its_network_from_its_meth
     assert trained_network("lipsnet-l", specs[:1]) == "lipsnet-l"
     with pytest.raises(ValueError):
         trained_network("lipsnet-l", specs)
+
+
+def test_an_evaluation_of_one_constant_action_says_the_policy_saturates(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from agents.evaluate import main as evaluate_main
+    from agents.runs.checkpoint import POLICY_FORMAT, atomic_torch_save, load_file
+
+    run = train_run(make_run_config({"env": ENV, "total_steps": 0, "eval_episodes": 0,
+                                     "critic_hidden": [8], "actor_hidden": [8]}),
+                    tmp_path / "run", progress=False, tensorboard=False).run_dir
+    assert evaluate_main([str(run), "--episodes", "2"]) == 0
+    assert "saturates" not in capsys.readouterr().out  # a random network's actions vary
+    policy = load_file(run / "policy.pt", POLICY_FORMAT)
+    last = [k for k in policy["actor"] if k.endswith("bias")][-1]
+    policy["actor"][last] += 100.0  # tanh(100 + ...) = 1: the upper bound, always
+    atomic_torch_save(policy, run / "policy.pt")
+    assert evaluate_main([str(run), "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "0 ± 0" in out and "the policy saturates (at an action bound): train longer" in out

@@ -21,6 +21,8 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import re
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,7 +42,8 @@ from smoothgym import validation
 from smoothgym.noise import NoiseLike, NoiseSpec
 
 __all__ = ["ActorPolicy", "Controller", "EvalProtocol", "EvalResult", "RunEvaluation", "Step",
-           "evaluate_policy", "evaluate_run", "format_table", "load_policy", "noise_label"]
+           "constant_action_note", "evaluate_policy", "evaluate_run", "format_table",
+           "load_policy", "noise_label", "video_recorder"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -440,19 +443,59 @@ class RunEvaluation:
     title: str
 
 
-def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None) -> RunEvaluation:
+def video_recorder(folder: str | Path, prefix: str) -> Callable[[gym.Env], gym.Env]:
+    """An :func:`evaluate_policy` ``wrap`` that records every episode with Gymnasium's
+    ``RecordVideo`` into ``folder`` (``PREFIX-episode-I.mp4``; the env must be made with
+    ``render_mode="rgb_array"``; headless MuJoCo needs ``MUJOCO_GL=egl``)."""
+    from gymnasium.wrappers import RecordVideo
+
+    def wrap(env: gym.Env) -> gym.Env:
+        with warnings.catch_warnings():  # one folder holds the videos of every noise level
+            warnings.filterwarnings("ignore", message=".*Overwriting existing videos")
+            return RecordVideo(env, str(folder), episode_trigger=lambda i: True,
+                               name_prefix=prefix, disable_logger=True)
+
+    return wrap
+
+
+def check_video_folder(folder: str | Path) -> None:
+    """ValueError unless videos can be written to ``folder`` (moviepy installed, a writable
+    directory), before any episode."""
+    import importlib.util
+
+    from agents.runs.files import check_output_dir
+
+    if importlib.util.find_spec("moviepy") is None:
+        raise ValueError("--record-video needs moviepy: pip install \"smoothgym[video]\"")
+    check_output_dir(folder, "--record-video")
+
+
+def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None, *,
+                 record_video: str | Path | None = None) -> RunEvaluation:
     """Score the trained run in ``run_dir`` under ``protocol`` (default: 10 episodes at the
-    training noise); checks everything before the first episode."""
+    training noise); checks everything before the first episode.
+
+    ``record_video``: a folder for a video of every episode (rgb_array rendering, Gymnasium's
+    ``RecordVideo``), ``<env>-noise-<level>-episode-<i>.mp4``; the scores are the same as
+    without it (``payload["videos"]`` lists the files)."""
     protocol = EvalProtocol() if protocol is None else protocol
     policy, run = load_policy(run_dir, protocol.imports)
     levels = [resolve_eval_noise(level, run) for level in protocol.obs_noise]
     env_kwargs = run_env_kwargs(run) if protocol.env_kwargs is None else protocol.env_kwargs
     check_env_kwargs(run["env"], env_kwargs)
-    rows = [(label, evaluate_policy(policy, run["env"], episodes=protocol.episodes,
-                                    obs_noise=level, seed=protocol.seed,
-                                    make_kwargs=env_kwargs, methods=policy.methods,
-                                    score_all_steps=protocol.score_all_steps))
-            for label, level in levels]
+    make_kwargs, slug = env_kwargs, run["env"].split("/")[-1]
+    if record_video is not None:
+        check_video_folder(record_video)
+        make_kwargs = {**env_kwargs, "render_mode": "rgb_array"}
+        check_env_kwargs(run["env"], make_kwargs, "--record-video (render_mode='rgb_array')")
+    rows = []
+    for label, level in levels:
+        name = re.sub(r"[^A-Za-z0-9.]+", "-", f"{slug}-noise-{label}").strip("-")
+        wrap = None if record_video is None else video_recorder(record_video, name)
+        rows.append((label, evaluate_policy(
+            policy, run["env"], episodes=protocol.episodes, obs_noise=level,
+            seed=protocol.seed, make_kwargs=make_kwargs, methods=policy.methods,
+            score_all_steps=protocol.score_all_steps, wrap=wrap)))
     scoring = describe_scoring(run["env"], protocol.score_all_steps)
     methods = ", ".join(m["name"] for m in run.get("methods", [])) or "none"
     network = run_network(run)
@@ -466,7 +509,19 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None) -> R
                "seed": protocol.seed, "env_kwargs": env_kwargs or {}, "scoring": scoring,
                "score_all_steps": protocol.score_all_steps,
                "results": {label: r.to_dict() for label, r in rows}}
+    if record_video is not None:
+        payload["videos"] = sorted(str(p) for p in Path(record_video).glob(f"{slug}-*.mp4"))
     return RunEvaluation(rows, payload, title)
+
+
+def constant_action_note(results: Sequence[EvalResult]) -> str | None:
+    """A warning when every episode's actions were one constant action (fluctuation 0 in
+    every episode, e.g. a policy saturated at an action bound), else None."""
+    flucts = [f for r in results for f in r.fluctuations]
+    if not flucts or any(f != 0.0 for f in flucts):
+        return None
+    return ("note: every evaluation episode sent one constant action (fluctuation 0): the "
+            "policy saturates (at an action bound): train longer")
 
 
 def format_table(rows: Sequence[tuple[str, EvalResult]], title: str = "") -> str:
