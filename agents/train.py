@@ -180,7 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     process = {"progress": given.pop("progress", True),
                "tensorboard": given.pop("tensorboard", True),
-               "threads": given.pop("threads", 1), "echo": print}
+               "threads": given.pop("threads", 1), "echo": print,
+               "track": given.pop("track", None)}
     try:
         if process["threads"] < 1:
             raise ValueError(f"--threads must be >= 1, got {process['threads']}")

@@ -243,7 +243,8 @@ ACTOR_FLAGS = {"hidden_sizes": "--actor-hidden", "k_hidden_sizes": "--k-hidden",
                "k_init": "--k-init", "penalty": "--penalty", "eps": "--lipsnet-eps",
                "norm": "--norm", "layer_norms": "--layer-norms"}
 #: Options that are not part of the run's configuration (how to run it).
-PROCESS_KEYS = frozenset({"out", "resume", "overwrite", "threads", "progress", "tensorboard"})
+PROCESS_KEYS = frozenset({"out", "resume", "overwrite", "threads", "progress", "tensorboard",
+                          "track"})
 
 
 def _option_value(key: str, value: Any) -> Any:

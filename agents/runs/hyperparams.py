@@ -40,7 +40,7 @@ NONE = "none"
 RESERVED = ("source", "actors", "same_as")
 #: Run options a table cannot hold: they choose the table, or how to run.
 NOT_IN_TABLES = frozenset({"env", "algo", "actor", "hyperparams", "paper_defaults",
-                           "config_file", "threads", "progress", "tensorboard"})
+                           "config_file", "threads", "progress", "tensorboard", "track"})
 #: Where the shipped files are, as their records name them.
 SHIPPED = "agents/hyperparams"
 

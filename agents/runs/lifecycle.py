@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import re
+import secrets
 import shutil
 import signal
 import sys
@@ -67,14 +68,21 @@ from agents.runs.evaluate import (
     noise_label,
 )
 from agents.runs.files import check_output_dir, write_json_safely
-from agents.runs.logger import EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger
+from agents.runs.logger import (
+    EVAL_CSV_NAME,
+    PROGRESS_NAME,
+    TB_DIR,
+    WANDB_DIR,
+    RunLogger,
+    check_track,
+)
 
 __all__ = ["RunResult", "resume_run", "train_run"]
 
 EVAL_NAME = "evaluation.json"
 BEST_DIR = "best"  # the best periodic evaluation's actor: OUT/best/policy.pt
 RUN_FILES = (CONFIG_NAME, CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, POLICY_NAME, PROGRESS_NAME,
-             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR)
+             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR, WANDB_DIR)
 
 Echo = Callable[[str], None]
 
@@ -179,6 +187,8 @@ class Run:
         self.returns: deque[float] = deque(state.get("returns", []), maxlen=10)
         self.flucts: deque[float] = deque(state.get("flucts", []), maxlen=10)
         self.best: dict[str, Any] | None = state.get("best")  # the best periodic evaluation
+        # the wandb run id (--track wandb), kept so that a resumed run continues the same one
+        self.track_id: str | None = state.get("track_id")
         self._t0 = time.perf_counter()
 
     @classmethod
@@ -258,7 +268,8 @@ class Run:
     def checkpoint(self) -> None:
         logger_state = {"elapsed": self.elapsed + time.perf_counter() - self._t0,
                         "returns": list(self.returns), "flucts": list(self.flucts),
-                        "best": self.best}
+                        "best": self.best,
+                        **({"track_id": self.track_id} if self.track_id else {})}
         save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(), logger_state,
                         self._policy_record())
 
@@ -295,14 +306,18 @@ class Run:
                                "evaluation": scores}, best_dir / POLICY_NAME)
         logger.evaluation(a.global_step, scores, best=is_best)
 
-    def train(self, *, progress: bool, tensorboard: bool) -> int | None:
+    def train(self, *, progress: bool, tensorboard: bool, track: str | None = None
+              ) -> int | None:
         """Train to total_steps; returns the signal number if stopped by one."""
         from tqdm.auto import tqdm
 
         a, run = self.agent, self.run
         total = int(run.total_steps)
+        if track is not None and self.track_id is None:
+            self.track_id = secrets.token_hex(8)
         logger = RunLogger(self.dir, tensorboard=tensorboard,
-                           resume_step=a.global_step if self.resumed else None)
+                           resume_step=a.global_step if self.resumed else None, track=track,
+                           config=run.to_dict(), track_id=self.track_id or "")
         self._t0 = time.perf_counter()
         stop = StopFlag()
         last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
@@ -372,11 +387,11 @@ class Run:
 
 
 def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | None,
-            echo: Echo | None) -> RunResult:
+            echo: Echo | None, track: str | None) -> RunResult:
     if threads is not None:
         torch.set_num_threads(int(threads))
     t0 = time.perf_counter()
-    signum = run_obj.train(progress=progress, tensorboard=tensorboard)
+    signum = run_obj.train(progress=progress, tensorboard=tensorboard, track=track)
     run, step = run_obj.run, run_obj.agent.global_step
     minutes = (time.perf_counter() - t0) / 60
     result = RunResult(run_obj.dir, run, step, signum, minutes=minutes)
@@ -393,24 +408,27 @@ def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | N
 
 def train_run(config: RunConfig, out: str | Path | None = None, *, overwrite: bool = False,
               progress: bool = True, tensorboard: bool = True, threads: int | None = None,
-              echo: Echo | None = None) -> RunResult:
+              echo: Echo | None = None, track: str | None = None) -> RunResult:
     """Train a new run of ``config`` in ``out`` (default ``runs/<env>__<actor>__s<seed>__
     <time>``), then evaluate it (``config.eval_episodes`` episodes at the training noise).
 
     Everything is checked before anything is written (ValueError naming the option).
     ``overwrite`` replaces the run files already in ``out``; ``threads`` sets torch's CPU
-    threads; ``echo`` receives the one-line summary printed by the command line.
+    threads; ``echo`` receives the one-line summary printed by the command line; ``track``
+    (``"wandb"``) also sends the run's config and the TensorBoard scalars to that tracker
+    (:class:`agents.runs.logger.WandbTracker`).
     """
     if threads is not None and int(threads) < 1:
         raise ValueError(f"--threads must be >= 1, got {threads}")
+    check_track(track)
     run_obj = Run.start(config, out, overwrite=overwrite)
     return _finish(run_obj, progress=progress, tensorboard=tensorboard, threads=threads,
-                   echo=echo)
+                   echo=echo, track=track)
 
 
 def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
                progress: bool = True, tensorboard: bool = True, threads: int | None = None,
-               echo: Echo | None = None) -> RunResult:
+               echo: Echo | None = None, track: str | None = None) -> RunResult:
     """Continue the run in ``out`` from its last checkpoint (exactly: the same result as an
     uninterrupted run), from step 0 if it stopped before its first one.
 
@@ -420,6 +438,7 @@ def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
     """
     if threads is not None and int(threads) < 1:
         raise ValueError(f"--threads must be >= 1, got {threads}")
+    check_track(track)
     run_obj = Run.resume(out, overrides)
     return _finish(run_obj, progress=progress, tensorboard=tensorboard, threads=threads,
-                   echo=echo)
+                   echo=echo, track=track)

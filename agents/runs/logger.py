@@ -1,4 +1,5 @@
-"""What a training run logs: ``progress.csv``, ``eval.csv`` and TensorBoard scalars, resumable.
+"""What a training run logs: ``progress.csv``, ``eval.csv`` and TensorBoard scalars, resumable,
+and optionally the same scalars and the run's config to Weights & Biases (``--track wandb``).
 
 ``progress.csv`` has one row per finished training episode (:data:`CSV_COLUMNS`; an empty cell
 means "not applicable", e.g. ``k_*`` for an MLP actor), ``eval.csv`` one row per periodic
@@ -10,7 +11,9 @@ while writing it), so that the files read as if the run had never stopped.
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -36,6 +39,47 @@ CSV_COLUMNS = ("step", "episode", "return", "penalty", "length", "terminated", "
 EVAL_COLUMNS = ("step", "return_mean", "return_std", "fluctuation_mean", "fluctuation_std",
                 "episodes", "best")
 
+#: ``--track``: where else the scalars go (None: TensorBoard and the CSV files only).
+TRACKERS = ("wandb",)
+#: The wandb project of a run that names none (WANDB_PROJECT overrides it).
+WANDB_PROJECT = "smoothgym"
+WANDB_DIR = "wandb"
+
+
+def check_track(track: str | None) -> None:
+    """ValueError unless ``--track`` names a tracker whose package is installed."""
+    if track is None:
+        return
+    if track not in TRACKERS:
+        raise ValueError(f"--track must be one of {', '.join(TRACKERS)}, got {track!r}")
+    if importlib.util.find_spec(track) is None:
+        raise ValueError(f"--track {track} needs {track}: pip install \"smoothgym[{track}]\"")
+
+
+class WandbTracker:
+    """A Weights & Biases run of a training run: its config, then the scalars TensorBoard gets.
+
+    Its files are in ``RUN_DIR/wandb/``; the project is ``WANDB_PROJECT`` (default
+    ``smoothgym``), the name the run directory's, and ``WANDB_MODE=offline`` keeps it on disk
+    (``wandb sync`` uploads it later). A resumed run continues the same wandb run (``run_id``,
+    kept in the checkpoint); scalars logged after the last checkpoint of an interrupted run are
+    not rewritten (wandb keeps what it received).
+    """
+
+    def __init__(self, run_dir: Path, config: Mapping[str, Any], run_id: str) -> None:
+        import wandb
+
+        (run_dir / WANDB_DIR).mkdir(exist_ok=True)
+        self.run = wandb.init(project=os.environ.get("WANDB_PROJECT", WANDB_PROJECT),
+                              name=run_dir.name, id=run_id, resume="allow", dir=str(run_dir),
+                              config=dict(config))
+
+    def log(self, step: int, values: Mapping[str, float]) -> None:
+        self.run.log(dict(values), step=int(step))
+
+    def close(self) -> None:
+        self.run.finish()
+
 
 class CsvLog:
     """An append-only CSV file with a fixed header; ``resume_step`` truncates it on resume."""
@@ -59,9 +103,12 @@ class CsvLog:
 
 
 class RunLogger:
-    """progress.csv (one row per episode), eval.csv and TensorBoard scalars, resumable."""
+    """progress.csv (one row per episode), eval.csv and TensorBoard scalars, resumable; with
+    ``track="wandb"`` the same scalars and ``config`` to a :class:`WandbTracker` too."""
 
-    def __init__(self, run_dir: Path, *, tensorboard: bool, resume_step: int | None) -> None:
+    def __init__(self, run_dir: Path, *, tensorboard: bool, resume_step: int | None,
+                 track: str | None = None, config: Mapping[str, Any] | None = None,
+                 track_id: str = "") -> None:
         self.progress = CsvLog(run_dir / PROGRESS_NAME, CSV_COLUMNS, resume_step)
         self.path = self.progress.path
         self._eval_path, self._resume_step = run_dir / EVAL_CSV_NAME, resume_step
@@ -77,32 +124,37 @@ class RunLogger:
             else:
                 purge = None if resume_step is None else resume_step + 1
                 self.tb = SummaryWriter(str(run_dir / TB_DIR), purge_step=purge)
+        check_track(track)
+        self.tracker = None if track is None else WandbTracker(run_dir, config or {}, track_id)
+
+    def _scalars(self, step: int, values: Mapping[str, float]) -> None:
+        """``values`` (tag -> number) at ``step``, to TensorBoard and the tracker."""
+        if self.tb is not None:
+            for tag, value in values.items():
+                self.tb.add_scalar(tag, value, step)
+        if self.tracker is not None and values:
+            self.tracker.log(step, values)
 
     def episode(self, row: Mapping[str, Any]) -> None:
         self.progress.write(row)
-        if self.tb is not None:
-            step = int(row["step"])
-            for key in ("return", "penalty", "length", "fluctuation", "sm"):
-                if key in row:
-                    self.tb.add_scalar(f"episode/{key}", row[key], step)
+        self._scalars(int(row["step"]), {f"episode/{key}": row[key] for key in
+                                         ("return", "penalty", "length", "fluctuation", "sm")
+                                         if key in row})
 
     def scalars(self, step: int, values: Mapping[str, float]) -> None:
-        if self.tb is None:
-            return
-        for key, value in values.items():
-            group = "lipsnet" if key.startswith("k_") else (
+        def group(key: str) -> str:
+            return "lipsnet" if key.startswith("k_") else (
                 "perf" if key == "steps_per_s" else "train")
-            self.tb.add_scalar(f"{group}/{key}", value, step)
+
+        self._scalars(step, {f"{group(key)}/{key}": value for key, value in values.items()})
 
     def evaluation(self, step: int, scores: Mapping[str, float], *, best: bool) -> None:
         """One periodic evaluation: a row of eval.csv and ``eval/*`` TensorBoard scalars."""
         if self._eval is None:  # created on first use: runs without --eval-every have none
             self._eval = CsvLog(self._eval_path, EVAL_COLUMNS, self._resume_step)
         self._eval.write({"step": step, **scores, "best": int(best)})
-        if self.tb is not None:
-            for key in ("return_mean", "fluctuation_mean"):
-                if key in scores:
-                    self.tb.add_scalar(f"eval/{key.removesuffix('_mean')}", scores[key], step)
+        self._scalars(step, {f"eval/{key.removesuffix('_mean')}": scores[key]
+                             for key in ("return_mean", "fluctuation_mean") if key in scores})
 
     def close(self) -> None:
         self.progress.close()
@@ -110,6 +162,8 @@ class RunLogger:
             self._eval.close()
         if self.tb is not None:
             self.tb.close()
+        if self.tracker is not None:
+            self.tracker.close()
 
 
 def _cell(value: Any) -> Any:

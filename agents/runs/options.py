@@ -182,6 +182,9 @@ PROCESS_OPTIONS = (
     Option("progress", "progress", "bool", "progress bar (--no-progress: none)", "process"),
     Option("tensorboard", "tensorboard", "bool", "TensorBoard logs (--no-tensorboard: none)",
            "process"),
+    Option("track", "track", "str", "also send the config and the TensorBoard scalars to "
+           "Weights & Biases (project $WANDB_PROJECT, default smoothgym; WANDB_MODE=offline "
+           "keeps it on disk); needs the 'wandb' extra", "process", choices=("wandb",)),
 )
 
 _KINDS = {int: "int", float: "float", str: "str", bool: "bool", tuple: "sizes", dict: "json"}
@@ -535,7 +538,7 @@ def make_run_config(options: Mapping[str, Any]) -> RunConfig:
         ([32, 32], 64)
     """
     given = options_from_mapping(options, "options")
-    process = sorted((PROCESS_KEYS | {"threads", "progress", "tensorboard"}) & set(given))
+    process = sorted(PROCESS_KEYS & set(given))
     if process:
         raise ValueError(f"{', '.join(process)}: how to run, not what to compute; pass "
                          f"{'them' if len(process) > 1 else 'it'} to train_run")

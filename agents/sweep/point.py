@@ -39,7 +39,7 @@ def task_of(point: Point, sweep_dir: Path, resources: Mapping[str, float]) -> di
     given = point_options(point.options)
     threads = int(given.get("threads", max(1, int(resources.get("cpus", 1)))))
     return {"dir": str(sweep_dir / point.name), "point": point.to_dict(), "threads": threads,
-            "tensorboard": bool(given.get("tensorboard", False))}
+            "tensorboard": bool(given.get("tensorboard", False)), "track": given.get("track")}
 
 
 def _clear_run_files(run_dir: Path) -> None:
@@ -83,7 +83,7 @@ def _train(task: Mapping[str, Any], run_dir: Path, action: str) -> int | None:
     """Train or resume the point; returns the signal that stopped it, if one did."""
     point = task["point"]
     process = {"progress": False, "tensorboard": task["tensorboard"],
-               "threads": int(task["threads"]), "echo": print}
+               "threads": int(task["threads"]), "echo": print, "track": task.get("track")}
     if action == "new":
         _clear_run_files(run_dir)
         result = train_run(run_config(point["options"]), run_dir, **process)

@@ -54,7 +54,7 @@ RESERVED_EVAL = {"run_dir", "json", "help"}
 DEFAULT_TOTAL_STEPS = 100_000
 EVAL_DEFAULTS = {"episodes": 10}
 #: Process options of [train]: how a point runs, not what it computes.
-PROCESS_OPTIONS = ("threads", "tensorboard")
+PROCESS_OPTIONS = ("threads", "tensorboard", "track")
 
 
 class SpecError(ValueError):
