@@ -17,7 +17,8 @@ SPIL, MPC, buffer, networks, actors), :mod:`agents.methods` (smoothing methods),
 :mod:`agents.runs` (configuration, run lifecycle, checkpoints, logs, evaluation, export),
 :mod:`agents.sweep` (grids of runs) and :mod:`agents.analysis` (statistics, reports, the
 paper's tables and figures). Command lines: ``python -m agents.train``, ``agents.evaluate``,
-``agents.export``, ``agents.sweep``, ``agents.report`` (docs/td3.md, docs/python-api.md).
+``agents.export``, ``agents.sweep``, ``agents.report``, ``agents.plot`` (docs/td3.md,
+docs/python-api.md).
 """
 
 from __future__ import annotations
