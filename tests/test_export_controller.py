@@ -36,6 +36,8 @@ METHODS = {
     "filter-unobserved": ["action-filter:beta=0.5,observe=False"],
     "filter-then-history": ["action-filter:beta=0.3", "lipsnet++:history=3,hidden_sizes=(16,)"],
 }
+#: One test worker runs this module (pytest -n, --dist loadgroup): its runs are made once.
+pytestmark = pytest.mark.xdist_group("export-controller")
 
 
 def _run(root: Path, name: str, **options) -> Path:
