@@ -28,10 +28,12 @@ from typing import Any
 
 from agents.algorithms import ALGORITHMS, config_fields
 from agents.runs.config import ALGO_KEYS, PROCESS_KEYS, RunConfig, resolve_options
+from agents.runs.hyperparams import NOT_IN_TABLES, EnvHyperparams, read_tables
 from smoothgym.noise import PAPER, NoiseSpec
 
-__all__ = ["Option", "add_run_arguments", "make_run_config", "option_table",
-           "options_from_mapping", "parse_env_kwargs", "read_config_file"]
+__all__ = ["Option", "add_run_arguments", "env_hyperparams", "make_run_config",
+           "option_table", "options_from_mapping", "parse_env_kwargs", "read_config_file",
+           "resolve_run"]
 
 
 @dataclass(frozen=True)
@@ -168,13 +170,21 @@ PROCESS_OPTIONS = (
     Option("method", "method", "methods", "smoothing method(s) NAME or NAME:key=value,... "
            "(see --list-methods); several combine, their loss terms add up"),
     Option("paper_defaults", "paper_defaults", "switch",
-           "TD3 hyperparameters of the paper's table 13 everywhere, without the env's preset "
-           "overrides (actor presets still apply)"),
+           "the algorithm's defaults (td3: the paper's table 13) everywhere, without the "
+           "env's table's algorithm values (its actor options still apply)"),
+    Option("hyperparams", "hyperparams", "str",
+           "the per-env hyperparameter file whose table for --env the run uses (flags "
+           "override it): td3, infadp or spil (the shipped agents/hyperparams/NAME.toml), a "
+           "TOML file of that layout, or none (default: the shipped file of --algo; see "
+           "--list-hyperparams)"),
     Option("threads", "threads", "int", "torch CPU threads (default: 1, fastest for small "
                                         "networks)", "process"),
     Option("progress", "progress", "bool", "progress bar (--no-progress: none)", "process"),
     Option("tensorboard", "tensorboard", "bool", "TensorBoard logs (--no-tensorboard: none)",
            "process"),
+    Option("track", "track", "str", "also send the config and the TensorBoard scalars to "
+           "Weights & Biases (project $WANDB_PROJECT, default smoothgym; WANDB_MODE=offline "
+           "keeps it on disk); needs the 'wandb' extra", "process", choices=("wandb",)),
 )
 
 _KINDS = {int: "int", float: "float", str: "str", bool: "bool", tuple: "sizes", dict: "json"}
@@ -244,7 +254,7 @@ def flag_of(dest: str) -> str:
 #: config.json keys a table may hold beside the flags (a run's resolved configuration).
 CONFIG_TABLES = ("actor_options", "methods", *ALGORITHMS)
 #: config.json keys that are recorded for information and read back as nothing.
-INFORMATIONAL = ("versions", "training_path", "preset")
+INFORMATIONAL = ("versions", "training_path", "preset", "network")
 
 
 def _is_int(v: Any) -> bool:
@@ -325,11 +335,11 @@ def options_from_mapping(table: Mapping[str, Any], where: str = "",
 
     Keys are the flags' names (``random_steps``, ``actor_hidden``, ``method``, ...) or the
     tables of a config.json (``td3`` / ``infadp`` / ``spil``: the algorithm's fields;
-    ``actor_options``; ``methods``: the method records); ``versions``, ``training_path`` and
-    ``preset`` (recorded for information) are ignored. ``None`` means "the default". Raises
-    a ValueError naming ``where`` and the key for an unknown key (with the closest names) or
-    a value of the wrong type. ``reserved(key)`` may return an error for keys the caller sets
-    itself.
+    ``actor_options``; ``methods``: the method records); ``versions``, ``training_path``,
+    ``preset`` and ``network`` (recorded for information) are ignored. ``None`` means "the
+    default". Raises a ValueError naming ``where`` and the key for an unknown key (with the
+    closest names) or a value of the wrong type. ``reserved(key)`` may return an error for
+    keys the caller sets itself.
     """
     table_ = option_table()
     algo_names = config_fields()
@@ -528,8 +538,62 @@ def make_run_config(options: Mapping[str, Any]) -> RunConfig:
         ([32, 32], 64)
     """
     given = options_from_mapping(options, "options")
-    process = sorted((PROCESS_KEYS | {"threads", "progress", "tensorboard"}) & set(given))
+    process = sorted(PROCESS_KEYS & set(given))
     if process:
         raise ValueError(f"{', '.join(process)}: how to run, not what to compute; pass "
                          f"{'them' if len(process) > 1 else 'it'} to train_run")
-    return resolve_options(given)
+    return resolve_run(given)
+
+
+# -- per-env hyperparameter files ------------------------------------------------------------------
+
+
+def env_hyperparams(env: str, algo: str = "td3", spec: str | Path | None = None
+                    ) -> EnvHyperparams | None:
+    """The table of ``env`` in hyperparameter file ``spec`` (None: the shipped file of
+    ``algo``; ``"none"``: no table), its values checked as run options; None if the file has
+    no table for ``env``. ValueError naming the file, the table and the key."""
+    label, tables = read_tables(spec, algo)
+    table = tables.get(env)
+    if table is None:
+        return None
+    where = f"--hyperparams {label} [{env}]"
+
+    def reserved(key: str) -> str | None:
+        return f"{where}: {key} chooses the table or how to run; it cannot be in one" \
+            if key in NOT_IN_TABLES else None
+
+    def key(dest: str) -> str:
+        return flag_of(dest)[2:].replace("-", "_")
+
+    options = options_from_mapping(table["options"], where, reserved)
+    own = {f.name for f in fields(ALGORITHMS[algo].classes()[1])}
+    foreign = sorted(k for k in options if k in config_fields() and k not in own)
+    if foreign:
+        raise ValueError(f"{where}: {key(foreign[0])} does not apply to --algo {algo}")
+    actor_dests, actors = {opt.dest for opt in ACTOR_OPTIONS}, {}
+    for name, values in table["actors"].items():
+        actors[name] = converted = options_from_mapping(values, f"{where} actors.{name}")
+        converted.update(converted.pop("actor_option", {}))
+        other = sorted(k for k in converted if k not in actor_dests and
+                       k in {o.dest for o in option_table().values()})
+        if other:
+            raise ValueError(f"{where} actors.{name}: {key(other[0])} is not an actor option; "
+                             f"put it in the table itself")
+    return EnvHyperparams(env, label, table["source"], options, actors)
+
+
+def resolve_run(given: Mapping[str, Any]) -> RunConfig:
+    """The configuration of a new run from canonical options: the env's hyperparameter table
+    (``given["hyperparams"]``, default the shipped file of the algorithm) under ``given``,
+    then :func:`agents.runs.config.resolve_options`. With ``paper_defaults`` the table's
+    algorithm values are left out (its actor options stay)."""
+    env, algo = given.get("env"), given.get("algo", "td3")
+    table = None
+    if env and algo in ALGORITHMS:
+        table = env_hyperparams(env, algo, given.get("hyperparams"))
+    if table is not None:
+        skip = set(config_fields()) if given.get("paper_defaults") else set()
+        given = {**{k: v for k, v in table.options.items() if k not in skip}, **given}
+    return resolve_options(given, table)
+
