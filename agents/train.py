@@ -41,9 +41,11 @@ from agents.runs.options import (
     canonical_cli_options,
     env_hyperparams,
     option_table,
+    options_from_mapping,
     read_config_file,
     resolve_run,
 )
+from agents.runs.population import resume_population, train_population
 
 __all__ = ["build_parser", "main"]
 
@@ -76,7 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
                                               "__s<seed>__<time>); must not hold a run already")
     run.add_argument("--overwrite", action="store_true", dest="overwrite",
                      help="replace the run files already in --out (a stopped or unwanted run)")
-    run.add_argument("--resume", type=Path, metavar="OUT",
+    run.add_argument("--seeds", type=int, nargs="+", metavar="SEED",
+                     help="train one run per seed as one population (one process, batched "
+                          "networks: docs/populations.md); run i goes to OUT/s<seed>")
+    run.add_argument("--member-options", type=parse_members, metavar="JSON",
+                     help="with --seeds: a JSON list of option tables, one per seed, for the "
+                          "options the members may differ in (e.g. '[{\"actor_lr\": 1e-3}, "
+                          "{\"actor_lr\": 3e-4}]')")
+    run.add_argument("--resume", type=Path, nargs="+", metavar="OUT",
                      help="continue the run in OUT from its last checkpoint (from step 0 if it "
                           "stopped before the first one)")
     run.add_argument("--config", type=Path, metavar="FILE", dest="config_file",
@@ -187,21 +196,65 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--threads must be >= 1, got {process['threads']}")
         given = _options(given)
         if "resume" in given:
-            out = given.pop("resume")
-            if "out" in given and Path(given["out"]).resolve() != Path(out).resolve():
+            outs = given.pop("resume")
+            if "out" in given and (len(outs) > 1 or
+                                   Path(given["out"]).resolve() != Path(outs[0]).resolve()):
                 raise ValueError("--resume OUT continues the run in OUT; do not also give "
                                  "another --out")
             given.pop("out", None)
-            result = resume_run(out, given, **process)
+            results = resume_population(outs, given, **process) if len(outs) > 1 else \
+                [resume_run(outs[0], given, **process)]
+        elif "seeds" in given:
+            results = _population(given, process)
         else:
             out = given.pop("out", None)
             overwrite = bool(given.pop("overwrite", False))
-            result = train_run(resolve_run(given), out, overwrite=overwrite, **process)
+            results = [train_run(resolve_run(given), out, overwrite=overwrite, **process)]
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except KeyError as exc:  # a run configuration without a required entry
         parser.exit(2, f"{parser.prog}: error: the run configuration lacks {exc}\n")
-    return _print_result(result)
+    codes = []
+    for r in results:
+        if len(results) > 1:
+            print(f"\n{r.run_dir} (seed {r.config.seed}):")
+        codes.append(_print_result(r))
+    return max(codes)
+
+
+def parse_members(text: str) -> list[dict[str, Any]]:
+    """``--member-options``: a JSON list of option tables."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not valid JSON ({exc.msg})") from None
+    if not (isinstance(value, list) and all(isinstance(v, dict) for v in value)):
+        raise argparse.ArgumentTypeError(f"expected a JSON list of option tables, got {text!r}")
+    return value
+
+
+def _population(given: dict[str, Any], process: dict[str, Any]) -> list[Any]:
+    """``--seeds``: one run per seed (with its ``--member-options``), as one population."""
+    seeds = given.pop("seeds")
+    members = given.pop("member_options", None) or [{}] * len(seeds)
+    if len(members) != len(seeds):
+        raise ValueError(f"--member-options has {len(members)} tables for {len(seeds)} "
+                         f"--seeds")
+    if "seed" in given:
+        raise ValueError("--seeds gives each run its seed; do not also give --seed")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds repeats a seed: {seeds}")
+    base = given.pop("out", None)
+    overwrite = bool(given.pop("overwrite", False))
+    root = Path(base) if base is not None else Path("runs") / (
+        f"{str(given.get('env', 'run')).replace('/', '-')}__{given.get('actor', 'mlp')}"
+        f"__population")
+    configs = []
+    for seed, member in zip(seeds, members, strict=True):
+        extra = options_from_mapping(member, f"--member-options[{len(configs)}]")
+        configs.append(resolve_run({**given, **extra, "seed": seed}))
+    return train_population(configs, [root / f"s{seed}" for seed in seeds],
+                            overwrite=overwrite, **process)
 
 
 if __name__ == "__main__":

@@ -21,10 +21,14 @@ its seed), and trains them in lockstep:
 
 The stacked tensors are the members' parameters: each member's own parameters are views into
 them, so a member is a complete TD3 agent at all times (its ``state_dict`` is a single run's
-checkpoint, :meth:`sync_members` writes the optimizer state into it). A population of one
-follows the single run to rounding: the batched kernels (``vmap`` of the actor, batched
-matrix products of the critic) round differently from the single run's, by about 1e-7
-relative per step.
+checkpoint once :meth:`sync_members` has written the optimizer state into it). A population
+of one is the single run bit for bit (the batched kernels with one member round as the single
+run's do); a member's results do not depend on the other members (their seeds, rates or noise
+levels), bit for bit: each entry of a batched product is its own computation, and the rates
+are applied the same way whatever the others' (:class:`MemberAdam`). With several members the
+batched kernels round differently from the single run's kernels (about 1e-7 relative per
+step), which TD3's training amplifies: a member of a larger population is a run of the same
+distribution as the single run, not its digits (tests/test_population.py checks each claim).
 
 The actor is evaluated with ``torch.func.functional_call`` under ``torch.func.vmap`` (the
 actor's own code, mapped over members); the twin critic, already a batch of two heads, becomes
@@ -179,10 +183,11 @@ class StackedCritic:
 class MemberAdam:
     """Adam on stacked parameters with one learning rate per member and parameter group.
 
-    Adam's update is elementwise, so one Adam over the stacks is N independent Adams. When the
-    members of a group share their rate, the group simply has it; when they differ the group
-    steps with rate 1 and each member's slice of the step is scaled by its own rate
-    (``p <- p_old + lr_i * (p_adam - p_old)``: Adam's step is proportional to its rate).
+    Adam's update is elementwise, so one Adam over the stacks is N independent Adams. With one
+    member the group has its rate (the single run's Adam, bit for bit); with several, every
+    group steps with rate 1 and each member's slice of the step is scaled by its own rate
+    (``p <- p_old + lr_i * (p_adam - p_old)``: Adam's step is proportional to its rate), the
+    same arithmetic whatever the other members' rates, so that a member never depends on them.
     """
 
     def __init__(self, groups: Sequence[tuple[list[torch.Tensor], Sequence[float]]]) -> None:
@@ -190,9 +195,9 @@ class MemberAdam:
         param_groups = []
         for params, lrs in groups:
             lrs = [float(v) for v in lrs]
-            shared = all(v == lrs[0] for v in lrs)
-            param_groups.append({"params": params, "lr": lrs[0] if shared else 1.0})
-            self.rates.append(None if shared else torch.tensor(lrs))
+            one = len(lrs) == 1
+            param_groups.append({"params": params, "lr": lrs[0] if one else 1.0})
+            self.rates.append(None if one else torch.tensor(lrs))
         self.opt = torch.optim.Adam(param_groups, lr=param_groups[0]["lr"], fused=True)
 
     def zero_grad(self) -> None:

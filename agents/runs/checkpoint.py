@@ -258,6 +258,23 @@ def load_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], Pa
     return data, previous
 
 
+def load_checkpoint_at(run_dir: str | os.PathLike[str], step: int) -> tuple[dict[str, Any], Path]:
+    """The run's checkpoint of env step ``step`` (the current or the previous one) and its
+    file; ValueError naming the steps there are otherwise."""
+    run_dir = Path(run_dir)
+    found = []
+    for path in (run_dir / CHECKPOINT_NAME, run_dir / PREVIOUS_CHECKPOINT_NAME):
+        try:
+            data = load_file(path, CHECKPOINT_FORMAT)
+        except ValueError:
+            continue
+        if _step_of(data) == step:
+            return data, path
+        found.append(_step_of(data))
+    raise ValueError(f"{run_dir} has no checkpoint of step {step} (its checkpoints: "
+                     f"{found or 'none'})")
+
+
 def _step_of(data: Mapping[str, Any]) -> Any:
     """The env step a checkpoint was taken at (``"?"`` if it does not say)."""
     agent = data.get("agent")

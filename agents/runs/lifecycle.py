@@ -49,6 +49,7 @@ from agents.runs.checkpoint import (
     atomic_json_save,
     atomic_torch_save,
     load_checkpoint,
+    load_checkpoint_at,
     read_json,
     save_checkpoint,
 )
@@ -194,6 +195,21 @@ class Run:
     @classmethod
     def start(cls, run: RunConfig, out: str | Path | None, *, overwrite: bool = False) -> Run:
         """Check everything, then create the run directory (nothing is written before)."""
+        run_dir, existing = cls.check_new(run, out, overwrite=overwrite)
+        agent = make_agent(run)  # validates env and actor before anything is written
+        run.training_path = training_path(agent.actor)
+        if existing:  # overwrite: only this package's run files, nothing else in the dir
+            for name in existing:
+                path = run_dir / name
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+        _create_run_dir(run_dir, run)
+        return cls(run_dir, run, agent, None)
+
+    @staticmethod
+    def check_new(run: RunConfig, out: str | Path | None, *, overwrite: bool = False
+                  ) -> tuple[Path, list[str]]:
+        """The new run's directory and the run files already in it (only with ``overwrite``);
+        ValueError naming the problem, before anything is written."""
         run_dir = Path(out) if out is not None else Path("runs") / (
             f"{_slug(run.env)}__{run.actor}__s{run.seed}__{time.strftime('%Y%m%d-%H%M%S')}")
         check_output_dir(run_dir, "--out")
@@ -206,19 +222,14 @@ class Run:
                              f"--resume {run_dir} ({hint}), --overwrite replaces it, or choose "
                              f"another --out")
         check_run_env_kwargs(run)
-        agent = make_agent(run)  # validates env and actor before anything is written
-        run.training_path = training_path(agent.actor)
-        if existing:  # overwrite: only this package's run files, nothing else in the dir
-            for name in existing:
-                path = run_dir / name
-                shutil.rmtree(path) if path.is_dir() else path.unlink()
-        _create_run_dir(run_dir, run)
-        return cls(run_dir, run, agent, None)
+        return run_dir, existing
 
     @classmethod
-    def resume(cls, out: str | Path, overrides: Mapping[str, Any] | None = None) -> Run:
+    def resume(cls, out: str | Path, overrides: Mapping[str, Any] | None = None, *,
+               at_step: int | None = None) -> Run:
         """The run in ``out``; ``overrides`` (canonical options) must agree with the saved
-        configuration except the :data:`RESUME_MUTABLE` ones, which they change."""
+        configuration except the :data:`RESUME_MUTABLE` ones, which they change. ``at_step``
+        continues from the checkpoint (current or previous) of that step."""
         run_dir = Path(out)
         if not run_dir.is_dir():
             raise ValueError(f"--resume {run_dir}: no such run directory")
@@ -232,15 +243,17 @@ class Run:
         check_output_dir(run_dir, "--resume")
         check_run_env_kwargs(run)
         agent = make_agent(run)
-        if not has_checkpoint(run_dir):
-            # Stopped before its first checkpoint: nothing to continue, so start it again
-            # (seeded: the same run it would have been).
+        if not has_checkpoint(run_dir) or at_step == 0:
+            # Stopped before its first checkpoint (or asked for step 0): nothing to continue,
+            # so start it again (seeded: the same run it would have been).
             print(f"{run_dir} has no checkpoint yet: starting the run again from step 0 "
                   f"with its saved configuration", file=sys.stderr)
             run.training_path = training_path(agent.actor)
             _create_run_dir(run_dir, run)
             return cls(run_dir, run, agent, None)
-        ckpt, _ = load_checkpoint(run_dir)  # falls back to the last good one, with a warning
+        # the given step's checkpoint, or the newest good one (with a warning if it falls back)
+        ckpt, _ = load_checkpoint(run_dir) if at_step is None else \
+            load_checkpoint_at(run_dir, at_step)
         mine = identity(RunConfig.from_dict(saved))
         try:  # normalised, so that files written before a new field existed compare equal
             theirs = identity(RunConfig.from_dict(dict(ckpt.get("run") or {})))
