@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import torch
 
 
 def jsonable(value: Any) -> Any:
@@ -25,9 +26,23 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def polyak_update(targets: Sequence[torch.Tensor], sources: Sequence[torch.Tensor],
+                  tau: float) -> None:
+    """Soft target update ``target <- (1 - tau) target + tau source``, in place, without
+    gradient (TD3's and DDPG's target networks).
+
+        >>> t, s = [torch.zeros(2)], [torch.ones(2)]
+        >>> polyak_update(t, s, 0.25); t[0]
+        tensor([0.2500, 0.2500])
+    """
+    with torch.no_grad():
+        for target, source in zip(targets, sources, strict=True):
+            target.lerp_(source, tau)
+
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["jsonable", "tomllib"]
+__all__ = ["jsonable", "polyak_update", "tomllib"]

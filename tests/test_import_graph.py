@@ -367,3 +367,32 @@ def test_the_wrappers_know_no_setup(graph):
         if target.startswith(("smoothgym.setups", "smoothgym.envs", "smoothgym.registration"))
     ]
     assert not bad, "\n".join(bad)
+
+
+def _private_torch_uses(path: Path) -> list[str]:
+    """``torch._name`` attribute uses in a file (``torch.__version__`` and dunders are public)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                and node.value.id == "torch" and node.attr.startswith("_")
+                and not node.attr.startswith("__")):
+            found.append(f"{path.relative_to(REPO)}:{node.lineno} torch.{node.attr}")
+    return found
+
+
+def test_the_checker_finds_private_torch_functions(tmp_path):
+    bad = tmp_path / "m.py"
+    bad.write_text("import torch\ntorch._foreach_add_([], 1)\nprint(torch.__version__)\n")
+    old_repo = REPO
+    try:
+        globals()["REPO"] = tmp_path
+        assert _private_torch_uses(bad) == ["m.py:2 torch._foreach_add_"]
+    finally:
+        globals()["REPO"] = old_repo
+
+
+def test_no_private_torch_functions():
+    """The code uses PyTorch's public API only (``torch._*`` may change without notice)."""
+    files = [p for pkg in PACKAGES for p in (REPO / pkg).rglob("*.py")]
+    found = [use for p in files for use in _private_torch_uses(p)]
+    assert not found, "\n".join(found)

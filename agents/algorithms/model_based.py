@@ -58,7 +58,7 @@ from torch import nn
 from agents.algorithms.envs import check_action_space, float_observations, normalised_actions
 from agents.algorithms.off_policy import LR_SCHEDULES, OffPolicyAgent, OffPolicyConfig, pickle_env
 from agents.networks.actors import ActorFactory, make_actor, register_actor, resolve_actor_options
-from agents.utils import jsonable
+from agents.utils import jsonable, polyak_update
 from smoothgym import validation
 
 ROLLOUT_OBS = ("stored", "clean")
@@ -471,8 +471,7 @@ class ModelBasedAgent(OffPolicyAgent):
 
     def soft_update(self) -> None:
         """``V' <- (1 - tau) V' + tau V``."""
-        with torch.no_grad():
-            torch._foreach_lerp_(self._target_params, self._value_params, self.config.tau)
+        polyak_update(self._target_params, self._value_params, self.config.tau)
 
     def critic_step(self, loss: torch.Tensor) -> None:
         self.critic_opt.zero_grad(set_to_none=True)

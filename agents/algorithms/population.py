@@ -49,6 +49,7 @@ from torch.func import functional_call, vmap
 from agents.algorithms.td3 import TD3, td_target
 from agents.methods.base import UpdateContext
 from agents.networks.critics import stacked_q1, stacked_twin_q
+from agents.utils import polyak_update
 
 __all__ = ["MEMBER_FIELDS", "PopulationError", "Stacked", "TD3Population"]
 
@@ -430,10 +431,10 @@ class TD3Population:
                 finally:
                     for p in critic_params:
                         p.requires_grad_(True)
-                with torch.no_grad():
-                    torch._foreach_lerp_(self._target, self._online, cfg.tau)
-                    if self._target_buffers:
-                        torch._foreach_copy_(self._target_buffers, self._online_buffers)
+                polyak_update(self._target, self._online, cfg.tau)
+                with torch.no_grad():  # buffers (spectral norm's power-iteration vectors)
+                    for target, online in zip(self._target_buffers, self._online_buffers):
+                        target.copy_(online)
                 for j, m in enumerate(self.members):
                     m.last_losses["actor"] = actor_loss[j].detach()
                     m._last_obs_batch = batch.obs[j]

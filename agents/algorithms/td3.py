@@ -55,7 +55,7 @@ from agents.methods.base import SmoothingMethod, UpdateContext
 from agents.methods.registry import method_records
 from agents.networks.actors import ActorFactory, build_actor, resolve_actor_options
 from agents.networks.critics import TwinCritic
-from agents.utils import jsonable
+from agents.utils import jsonable, polyak_update
 from smoothgym import validation
 
 
@@ -280,10 +280,10 @@ class TD3(OffPolicyAgent):
                         p.requires_grad_(True)
 
                 # targets: theta' <- (1 - tau) theta' + tau theta
-                with torch.no_grad():
-                    torch._foreach_lerp_(self._target, self._online, cfg.tau)
-                    if self._target_buffers:  # e.g. spectral-norm power-iteration vectors
-                        torch._foreach_copy_(self._target_buffers, self._online_buffers)
+                polyak_update(self._target, self._online, cfg.tau)
+                with torch.no_grad():  # buffers (spectral norm's power-iteration vectors)
+                    for target, online in zip(self._target_buffers, self._online_buffers):
+                        target.copy_(online)
                 self.last_losses["actor"] = actor_loss.detach()
                 self._last_obs_batch = batch.obs
         self.last_losses["critic"] = critic_loss.detach()
