@@ -433,6 +433,8 @@ class OffPolicyAgent(DeterministicActing):
         self.episodes = int(c["episodes"])
         self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
         if state.get("env") is not None:
+            # The one place a run's file is unpickled (it can run code): a checkpoint's env, on
+            # resume of one's own run. Loading the file itself is weights-only.
             self._base_env = pickle.loads(state["env"])
             self.env = normalised_actions(self._base_env)
             self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)

@@ -26,8 +26,15 @@ the file as usual. Files written before this record existed are checked by CRC o
 ``checkpoint.prev.pt`` (a hard link, no copy) once that file passes its check, so
 :func:`load_checkpoint` can resume from it when ``checkpoint.pt`` is damaged.
 
-Checkpoints are loaded with ``torch.load(weights_only=False)`` because they hold the pickled
-env: only resume runs you trust (your own). The integrity check detects damage, not tampering
+**Loading runs no code.** Every file is read with ``torch.load(weights_only=True)``: tensors,
+plain containers, numbers, strings and bytes, nothing else (:data:`SAFE_GLOBALS` adds the one
+other type files of earlier versions hold: torch's version string). A file holding any other
+object, such as a crafted pickle that would run code, is refused with :class:`UnsafeFileError`
+before anything in it is built. ``policy.pt`` (and ``best/policy.pt``) hold only the actor's
+tensors and JSON-able metadata, so a received run is safe to evaluate and export. One thing is
+different: a checkpoint's ``agent`` record holds the training env as cloudpickle bytes, which
+only :meth:`agents.algorithms.off_policy.OffPolicyAgent.load_state_dict` unpickles, on resume:
+resume only runs you trust (your own). The integrity check detects damage, not tampering
 (anyone who can write the file can write a matching checksum).
 """
 
@@ -36,6 +43,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
+import re
 import shutil
 import tempfile
 import warnings
@@ -44,8 +53,6 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-import gymnasium as gym
-import numpy as np
 import torch
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -61,8 +68,17 @@ INTEGRITY_RECORD = ".data/smoothgym_sha256"
 _CHUNK = 1 << 20
 
 
+#: The types beside tensors and plain data that :func:`load_file` accepts: files written before
+#: versions were recorded as strings hold torch's version object (a ``str`` subclass).
+SAFE_GLOBALS: tuple[type, ...] = (torch.torch_version.TorchVersion,)
+
+
 class IntegrityError(ValueError):
     """A file failed its integrity check (corrupt, truncated, or not a checkpoint)."""
+
+
+class UnsafeFileError(ValueError):
+    """A file holds objects other than tensors and plain data: loading it could run code."""
 
 
 # -- atomic files ---------------------------------------------------------------------------------
@@ -214,14 +230,23 @@ def verify_file(path: str | os.PathLike[str]) -> str | None:
 def load_file(path: str | os.PathLike[str], expected_format: str) -> dict[str, Any]:
     """Verify, load a checkpoint or policy file and check its format tag and version.
 
-    ValueError (:class:`IntegrityError` for damage) naming the file on any problem.
+    Loaded with ``weights_only=True`` (module doc): no code in the file runs. ValueError naming
+    the file on any problem: :class:`IntegrityError` for damage, :class:`UnsafeFileError` for
+    a file that holds anything but tensors and plain data.
     """
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"no checkpoint at {path}")
     verify_file(path)
     try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
+        with torch.serialization.safe_globals(list(SAFE_GLOBALS)):
+            data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"Unsupported global: GLOBAL [\w.]+|Unsupported operand \d+", str(exc))
+        reason = found.group(0) if found else str(exc).strip().splitlines()[-1]
+        raise UnsafeFileError(
+            f"refusing {path}: it holds objects other than tensors and plain data, and loading "
+            f"it could run code ({reason}); files written by agents.train hold none") from None
     except Exception as exc:  # noqa: BLE001 - torch raises many types on a torn/corrupt file
         raise IntegrityError(f"cannot read {path}: corrupt or not a checkpoint ({exc})") \
             from None
@@ -237,7 +262,9 @@ def load_file(path: str | os.PathLike[str], expected_format: str) -> dict[str, A
 def load_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], Path]:
     """The run's checkpoint and the file it came from, falling back to the previous one.
 
-    Loads ``checkpoint.pt``; when it is missing or fails its integrity or format check and
+    Loads ``checkpoint.pt`` as :func:`load_file` does (no code runs; the env it holds stays
+    cloudpickle bytes until the agent's ``load_state_dict`` unpickles it, so resume only runs
+    you trust); when it is missing or fails its integrity or format check and
     ``checkpoint.prev.pt`` passes, warns (naming both files and the reason) and returns that
     one. ValueError naming the files when neither can be used.
     """

@@ -21,6 +21,8 @@ with :meth:`RunConfig.from_dict` equals the one written.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import platform
 import subprocess
 from collections.abc import Mapping
@@ -31,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from agents.algorithms import ALGORITHMS, config_fields
-from agents.networks.actors import actor_spec, resolve_actor_options
 from agents.methods.registry import MethodSpec, parse_methods
+from agents.networks.actors import actor_spec, resolve_actor_options
 from agents.runs.presets import (
     preset_options,
     preset_source,
@@ -43,7 +45,7 @@ from agents.utils import jsonable
 from smoothgym import validation
 from smoothgym.noise import NoiseSpec
 
-__all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig",
+__all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig", "config_hash",
            "resolve_options", "versions"]
 
 #: Evaluation episodes start from reset(seed=DEFAULT_EVAL_SEED + i), away from training seeds.
@@ -225,6 +227,29 @@ def identity(run: RunConfig) -> dict[str, Any]:
     return {k: v for k, v in run.to_dict().items() if k not in skip}
 
 
+def recorded_identity(run: Mapping[str, Any]) -> dict[str, Any]:
+    """:func:`identity` of a recorded run (config.json, a policy's ``run``), normalised through
+    :class:`RunConfig` so that files written before a field existed compare equal; the raw
+    record without the resumable fields when it does not read back."""
+    try:
+        return identity(RunConfig.from_dict(run))
+    except (ValueError, TypeError, KeyError):
+        skip = RESUME_MUTABLE | INFORMATIONAL
+        return {k: v for k, v in jsonable(dict(run)).items() if k not in skip}
+
+
+def config_hash(run: RunConfig | Mapping[str, Any]) -> str:
+    """16 hex digits of the SHA-256 of a run's :func:`identity` (canonical JSON).
+
+    Policy files, evaluations and sweep results carry it, so that a file that belongs to
+    another run (a swapped ``policy.pt``, a copied evaluation) is recognised and refused. An
+    extended run (``total_steps`` raised) keeps its hash.
+    """
+    ident = identity(run) if isinstance(run, RunConfig) else recorded_identity(run)
+    text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 # -- resolution -------------------------------------------------------------------------------
 
 #: Algorithm-config fields whose flag is not the field's name: field -> the flag's key.
@@ -348,6 +373,6 @@ def versions() -> dict[str, Any]:
                                 capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = None
-    return {"python": platform.python_version(), "torch": torch.__version__,
+    return {"python": platform.python_version(), "torch": str(torch.__version__),
             "numpy": np.__version__, "gymnasium": gymnasium.__version__,
             "smoothgym": getattr(smoothgym, "__version__", None), "git_commit": commit}

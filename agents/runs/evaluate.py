@@ -31,15 +31,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.networks.actors import build_actor
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
 from agents.methods.registry import build_methods, parse_methods
-from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
-from agents.runs.config import DEFAULT_EVAL_SEED
+from agents.networks.actors import build_actor
+from agents.runs.checkpoint import CONFIG_NAME, POLICY_FORMAT, POLICY_NAME, load_file, read_json
+from agents.runs.config import DEFAULT_EVAL_SEED, config_hash, recorded_identity
 from smoothgym import validation
 from smoothgym.noise import NoiseLike, NoiseSpec
 
-__all__ = ["ActorPolicy", "Controller", "EvalProtocol", "EvalResult", "RunEvaluation", "Step",
+__all__ = ["ActorPolicy", "Controller", "EvalProtocol", "EvalResult", "PolicySource",
+           "RunEvaluation", "Step",
            "evaluate_policy", "evaluate_run", "format_table", "load_policy", "noise_label"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -226,16 +227,49 @@ def _lockstep(controller: Controller, envs: list[gym.Env], seed: int,
     result.lengths += lengths.tolist()
 
 
+@dataclass(frozen=True)
+class PolicySource:
+    """Which run and which moment of it a loaded policy is: the file, the env step it was saved
+    at, the run's ``total_steps`` then, and the run's :func:`~agents.runs.config.config_hash`.
+    ``step`` and ``total_steps`` are None for a file written before they were recorded."""
+
+    path: Path
+    config_hash: str
+    step: int | None = None
+    total_steps: int | None = None
+
+    @property
+    def finished(self) -> bool | None:
+        """Whether the policy is the end of its training (None when the file does not say)."""
+        if self.step is None or self.total_steps is None:
+            return None
+        return self.step >= self.total_steps
+
+    def describe(self) -> str:
+        """``policy from step 450 of 600 (unfinished)``, as the tables and exports say it."""
+        if self.step is None:
+            return "policy from an unrecorded step"
+        of = f" of {self.total_steps}" if self.total_steps is not None else ""
+        return f"policy from step {self.step}{of}" + (
+            " (unfinished)" if self.finished is False else "")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"config_hash": self.config_hash, "step": self.step,
+                "total_steps": self.total_steps, "finished": self.finished}
+
+
 class ActorPolicy:
     """A normalised-action actor as an env-unit policy: ``low + (a + 1) / 2 * (high - low)``.
 
     Called with one observation ``(obs_dim,)`` it returns one action ``(act_dim,)``; with a
-    batch ``(B, obs_dim)`` (one forward pass) it returns ``(B, act_dim)``.
+    batch ``(B, obs_dim)`` (one forward pass) it returns ``(B, act_dim)``. ``source`` says
+    which run and step the actor comes from (:class:`PolicySource`; None when built by hand).
     """
 
     def __init__(self, actor: nn.Module, low: np.ndarray, high: np.ndarray,
-                 methods: Sequence[Any] = ()) -> None:
+                 methods: Sequence[Any] = (), source: PolicySource | None = None) -> None:
         self.actor = actor.eval()
+        self.source = source
         self.methods = list(methods)  # the run's smoothing methods (their evaluation wrappers)
         self.low = np.asarray(low, dtype=np.float64)
         self.half = (np.asarray(high, dtype=np.float64) - self.low) / 2.0
@@ -265,14 +299,26 @@ def load_policy(
     The run's smoothing methods are rebuilt too (``policy.methods``: their ``make_actor``
     shaped the network, their ``wrap_env`` wraps the evaluation envs). ``imports`` are modules
     to import first: those that register a custom actor or method the run used.
+
+    Safe on a received run: the file is loaded weights-only (no code in it runs, see
+    :mod:`agents.runs.checkpoint`). ValueError when ``policy.pt`` belongs to another run than
+    the directory's ``config.json`` (their :func:`~agents.runs.config.config_hash` differ).
+    ``policy.source`` records the step the policy comes from (:class:`PolicySource`).
     """
     import_modules(imports)
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ValueError(f"run directory {run_dir} does not exist")
-    data = load_file(run_dir / POLICY_NAME, POLICY_FORMAT)
-    run = data["run"]
-    obs_dim, act_dim = data["dims"]
+    path = run_dir / POLICY_NAME
+    data = load_file(path, POLICY_FORMAT)
+    run = data.get("run")
+    if not isinstance(run, Mapping):
+        raise ValueError(f"{path} does not record its run configuration")
+    run = dict(run)
+    try:
+        obs_dim, act_dim = (int(d) for d in data["dims"])
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{path} does not record its observation and action sizes") from None
     hint = ("; if the run used a custom actor or method, import the module that registers it "
             "(python -m agents.evaluate RUN --import MODULE, or load_policy(run, "
             "imports=[MODULE]))")
@@ -281,13 +327,42 @@ def load_policy(
         actor = build_actor(run["actor"], obs_dim, act_dim, run["actor_options"], methods)
     except ValueError as exc:
         raise ValueError(f"{run_dir}: {exc}{hint if 'unknown' in str(exc) else ''}") from None
+    except KeyError as exc:
+        raise ValueError(f"{path}: its run configuration lacks {exc}") from None
+    source = PolicySource(path, _check_run_identity(run_dir, run, data),
+                          _optional_int(data.get("step")),
+                          _optional_int(data.get("total_steps", run.get("total_steps"))))
     try:
         actor.load_state_dict(data["actor"])
     except (RuntimeError, KeyError) as exc:
-        raise ValueError(f"{run_dir / POLICY_NAME} does not match its run config ({exc})") \
-            from None
+        raise ValueError(f"{path} does not match its run config ({exc})") from None
     return ActorPolicy(actor, np.asarray(data["action_low"]), np.asarray(data["action_high"]),
-                       methods), run
+                       methods, source), run
+
+
+def _optional_int(value: Any) -> int | None:
+    return None if value is None or isinstance(value, bool) else int(value)
+
+
+def _check_run_identity(run_dir: Path, run: Mapping[str, Any], data: Mapping[str, Any]) -> str:
+    """The policy's config hash; ValueError unless it is the one of the directory's run."""
+    path = run_dir / POLICY_NAME
+    mine = config_hash(run)
+    recorded = data.get("config_hash")
+    if recorded is not None and recorded != mine:
+        raise ValueError(f"{path} is inconsistent: it records config hash {recorded} for a "
+                         f"run whose hash is {mine}")
+    config_path = run_dir / CONFIG_NAME
+    if config_path.is_file():
+        saved = read_json(config_path, f"run directory {run_dir}")
+        theirs = config_hash(saved)
+        if theirs != mine:
+            a, b = recorded_identity(run), recorded_identity(saved)
+            keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            raise ValueError(f"{path} belongs to another run than {config_path} (config hash "
+                             f"{mine}, the directory's {theirs}; they differ in {keys}): "
+                             f"refusing to evaluate it as this run")
+    return mine
 
 
 def noise_label(obs_noise: NoiseLike) -> str:
@@ -366,7 +441,7 @@ class EvalProtocol:
         if not levels:
             raise ValueError("--obs-noise needs at least one level")
         for level in levels:
-            if isinstance(level, bool) or isinstance(level, (list, tuple)) or (
+            if isinstance(level, (bool, list, tuple)) or (
                     isinstance(level, str) and level != TRAIN_NOISE and level != "paper"):
                 raise ValueError(f"--obs-noise level {level!r}: a number >= 0, 'paper' or "
                                  f"'train'")
@@ -428,7 +503,12 @@ class RunEvaluation:
 
 def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None) -> RunEvaluation:
     """Score the trained run in ``run_dir`` under ``protocol`` (default: 10 episodes at the
-    training noise); checks everything before the first episode."""
+    training noise); checks everything before the first episode.
+
+    The title and the payload say which step the policy comes from (``step``,
+    ``total_steps``, ``finished``: a run stopped at step 450 of 600 is "unfinished") and the
+    run's ``config_hash``.
+    """
     protocol = EvalProtocol() if protocol is None else protocol
     policy, run = load_policy(run_dir, protocol.imports)
     levels = [resolve_eval_noise(level, run) for level in protocol.obs_noise]
@@ -440,15 +520,17 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None) -> R
                                     score_all_steps=protocol.score_all_steps))
             for label, level in levels]
     scoring = describe_scoring(run["env"], protocol.score_all_steps)
+    source: PolicySource | None = getattr(policy, "source", None)
     methods = ", ".join(m["name"] for m in run.get("methods", [])) or "none"
     title = (f"{run['env']}  actor={run['actor']}  methods={methods}  {protocol.episodes} "
              f"episodes  seeds {protocol.seed}..{protocol.seed + protocol.episodes - 1}"
              + (f"  env kwargs {json.dumps(env_kwargs)}" if env_kwargs else "")
-             + f"\n{scoring}")
+             + f"\n{source.describe() + '; ' if source else ''}{scoring}")
     payload = {"run_dir": str(run_dir), "env": run["env"], "actor": run["actor"],
                "methods": run.get("methods", []), "episodes": protocol.episodes,
                "seed": protocol.seed, "env_kwargs": env_kwargs or {}, "scoring": scoring,
                "score_all_steps": protocol.score_all_steps,
+               **(source.to_dict() if source else {}),
                "results": {label: r.to_dict() for label, r in rows}}
     return RunEvaluation(rows, payload, title)
 

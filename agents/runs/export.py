@@ -22,22 +22,21 @@ tolerance is an error (exit 1).
 
 from __future__ import annotations
 
+import glob
 import importlib.util
 import json
+import math
 import os
-import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from smoothgym import validation
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
+from smoothgym import validation
 
 FORMATS = ("torch", "onnx")
 METADATA_FILE = "smoothgym.json"
@@ -64,17 +63,21 @@ class EnvUnitPolicy(nn.Module):
 
 
 def env_unit_module(run_dir: str | Path) -> tuple[EnvUnitPolicy, dict[str, Any]]:
-    """The run's actor with the rescale as one eval-mode module, and the export metadata."""
+    """The run's actor with the rescale as one eval-mode module, and the export metadata
+    (which run, ``config_hash``, and which step of it: ``step``, ``total_steps``,
+    ``finished``)."""
     from agents.runs.evaluate import load_policy
 
     policy, run = load_policy(run_dir)
     module = EnvUnitPolicy(policy.actor, policy.low, policy.low + 2 * policy.half).eval()
     obs_dim, _ = load_file(Path(run_dir) / POLICY_NAME, POLICY_FORMAT)["dims"]
+    source = policy.source
+    assert source is not None  # load_policy always sets it
     meta = {"format": "smoothgym-policy-export", "version": 1, "env": run.get("env"),
             "actor": run.get("actor"), "obs_dim": int(obs_dim),
             "act_dim": int(module.low.shape[0]), "action_low": module.low.tolist(),
             "action_high": module.high.tolist(), "input": "obs", "output": "action",
-            "action_units": "env"}
+            "action_units": "env", **source.to_dict(), "torch": str(torch.__version__)}
     return module, meta
 
 
@@ -107,20 +110,68 @@ def export_onnx(module: nn.Module, obs_dim: int, path: Path, meta: dict[str, Any
     _atomic(path, lambda tmp: onnx.save(model, tmp))
 
 
+def temp_path(path: Path) -> Path:
+    """The one temporary file an export to ``path`` writes before renaming it into place: a
+    killed export leaves only this name, which the next export of the same target removes."""
+    return path.parent / f".{path.name}.export.tmp"
+
+
 def _atomic(path: Path, write: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    tmp = temp_path(path)
+    for stale in (tmp, *path.parent.glob(f".{glob.escape(path.name)}.*.tmp")):
+        stale.unlink(missing_ok=True)  # a killed export's (earlier versions: random names)
     try:
-        write(tmp)
+        write(str(tmp))
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
+#: Records of a ``torch.export`` archive that torch unpickles when it loads one (its legacy
+#: weights, custom and opaque objects); :func:`check_torch_export` refuses an archive with them.
+_PICKLED_EXPORT_RECORDS = ("data/weights/model.pt", "data/constants/model.pt",
+                           "data/constants/custom_obj_", "data/constants/opaque_obj_")
+
+
+def check_torch_export(path: str | Path) -> None:
+    """ValueError unless ``torch.export.load`` would read ``path`` without unpickling objects.
+
+    ``torch.export.load`` unpickles (``weights_only=False``) the weights and constants an
+    archive marks ``use_pickle``, its custom and opaque objects, and its sample inputs when
+    they are not plain tensors: a received file could run code. This reads the archive's
+    records first and refuses all of those; the files :func:`export_torch` writes have none.
+    """
+    import io
+    import zipfile
+
+    path = Path(path)
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ValueError(f"{path} is not a torch.export archive ({exc})") from None
+    with archive:
+        for name in archive.namelist():
+            inner = name.split("/", 1)[-1]
+            refused = any(inner.startswith(r) for r in _PICKLED_EXPORT_RECORDS) or (
+                inner.endswith("_config.json") and b'"use_pickle": true' in archive.read(name))
+            if inner.startswith("data/sample_inputs/") and not refused:
+                try:
+                    torch.load(io.BytesIO(archive.read(name)), weights_only=True)
+                except Exception:  # noqa: BLE001 - anything but plain tensors and containers
+                    refused = True
+            if refused:
+                raise ValueError(f"refusing {path}: its record {name!r} would be unpickled by "
+                                 f"torch.export.load, which could run code")
+
+
 def load_exported(path: str | Path, fmt: str) -> Any:
-    """A callable ``obs (B, obs_dim) float32 ndarray -> actions ndarray`` from an exported file."""
+    """A callable ``obs (B, obs_dim) float32 ndarray -> actions ndarray`` from an exported file.
+
+    A torch file is checked first (:func:`check_torch_export`): loading it runs no code.
+    """
     if fmt == "torch":
+        check_torch_export(path)
         with open(path, "rb") as f:
             program = torch.export.load(f)
         module = program.module()
@@ -170,7 +221,8 @@ def check_observations(meta: dict[str, Any], n: int, seed: int = 0) -> np.ndarra
 
 
 def python_actions(run_dir: str | Path, obs: np.ndarray) -> np.ndarray:
-    """Actions of ``agents.runs.evaluate.load_policy`` (float64, env units), one observation each."""
+    """Actions of ``agents.runs.evaluate.load_policy`` (float64, env units), one per
+    observation."""
     from agents.runs.evaluate import load_policy
 
     policy, _ = load_policy(run_dir)

@@ -56,6 +56,7 @@ from agents.runs.config import (
     RESUME_MUTABLE,
     RunConfig,
     check_resume_options,
+    config_hash,
     identity,
     versions,
 )
@@ -266,7 +267,8 @@ class Run:
         a = self.agent
         return {"actor": a.actor.state_dict(), "dims": (a.obs_dim, a.act_dim),
                 "action_low": np.asarray(a.action_space.low).tolist(),
-                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step}
+                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step,
+                "total_steps": int(self.run.total_steps), "config_hash": config_hash(self.run)}
 
     def periodic_evaluation(self, logger: RunLogger) -> None:
         """Evaluate the current actor deterministically; keep it in OUT/best/ if it is best.
@@ -364,7 +366,8 @@ class Run:
         payload = {"env": run.env, "actor": run.actor,
                    "methods": [m.record() for m in run.methods],
                    "env_kwargs": run.evaluation_env_kwargs,
-                   "step": self.agent.global_step, "episodes": run.eval_episodes,
+                   "step": self.agent.global_step, "config_hash": config_hash(run),
+                   "episodes": run.eval_episodes,
                    "seed": run.eval_seed,
                    "scoring": describe_scoring(run.env, run.score_all_steps),
                    "results": {noise_label(run.obs_noise): result.to_dict()}}
