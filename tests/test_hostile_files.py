@@ -211,3 +211,60 @@ def test_a_killed_export_leaves_one_temp_file_that_the_next_export_removes(
     export_run(run_copy, out, "torch", check=0)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
     assert json.loads(zipfile.ZipFile(out).read("archive/extra/smoothgym.json"))["step"] == 200
+
+
+# -- names that lead outside their directory ----------------------------------------------------
+
+
+def _hostile_sweep(root: Path, name: str) -> Path:
+    """A sweep directory whose one point is called ``name``; beside it, a complete point's
+    files that the report must never read."""
+    outside = root / "outside"
+    outside.mkdir()
+    (outside / "status.json").write_text('{"state": "done"}')
+    protocol = {"episodes": 1, "obs_noise": [0]}
+    (outside / "sweep_eval.json").write_text(json.dumps(
+        {"protocol": protocol, "episodes": 1, "point": name,
+         "results": {"0": {"return_mean": 1.0, "fluctuation_mean": 0.0}}}))
+    sweep_dir = root / "sweep"
+    sweep_dir.mkdir()
+    (sweep_dir / "sweep.json").write_text(json.dumps({"name": "s", "points": [
+        {"index": 0, "name": name, "env": DI, "label": "mlp", "seed": 0, "options": {},
+         "eval": protocol}]}))
+    return sweep_dir
+
+
+@pytest.mark.parametrize("name", ["../outside", "..", "a/../../outside", "/abs", "x\\..\\y"])
+def test_report_refuses_point_names_that_leave_the_sweep(
+        tmp_path: Path, name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from agents.report import main as report_main
+
+    sweep_dir = _hostile_sweep(tmp_path, name)
+    with pytest.raises(SystemExit) as exit_:
+        report_main([str(sweep_dir), "--no-figures"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "is not a plain name" in err and str(sweep_dir / "sweep.json") in err
+    assert not (sweep_dir / "report").exists()
+
+
+def test_report_refuses_a_point_directory_that_links_outside(tmp_path: Path) -> None:
+    from agents.analysis.report import load_sweep
+
+    sweep_dir = _hostile_sweep(tmp_path, "p")
+    (sweep_dir / "p").symlink_to(tmp_path / "outside")
+    with pytest.raises(ValueError, match="leads outside"):
+        load_sweep(sweep_dir)
+
+
+@pytest.mark.parametrize("name", ["..", ".", "../up", "a/b", ""])
+def test_a_sweep_name_stays_one_directory(tmp_path: Path, name: str,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from agents.sweep.cli import main as sweep_main
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'name = {json.dumps(name)}\n[grid]\nseed = [0]\n[train]\nenv = "{DI}"\n')
+    with pytest.raises(SystemExit) as exit_:
+        sweep_main([str(spec), "--dry-run"])
+    assert exit_.value.code == 2
+    assert "name" in capsys.readouterr().err

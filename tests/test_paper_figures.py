@@ -192,7 +192,8 @@ def make_sweep(root: Path) -> Path:
         results = {n: {"return_mean": r, "fluctuation_mean": f} for n, (r, f)
                    in per_noise.items()}
         (root / name / "sweep_eval.json").write_text(json.dumps(
-            {"episodes": 2, "protocol": PROTOCOL, "results": results}))
+            {"episodes": 2, "protocol": PROTOCOL, "results": results, "point": name}))
+        (root / name / "status.json").write_text(json.dumps({"state": "done"}))
     (root / "sweep.json").write_text(json.dumps({"name": "vehicle", "baseline": "mlp",
                                                  "points": points}))
     return root

@@ -227,7 +227,9 @@ def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
                 scores.setdefault((actor, label, "return"), []).append(r)
                 scores.setdefault((actor, label, "fluctuation"), []).append(f)
             (run_dir / "sweep_eval.json").write_text(json.dumps(
-                {"protocol": protocol, "episodes": protocol["episodes"], "results": results}))
+                {"protocol": protocol, "episodes": protocol["episodes"], "results": results,
+                 "point": name}))
+            (run_dir / "status.json").write_text(json.dumps({"state": "done"}))
     (root / "sweep.json").write_text(json.dumps({"name": root.name, "baseline": "mlp",
                                                  "points": points}))
     return scores

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import csv
+import re
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -44,7 +46,8 @@ def make_sweep(root: Path, *, missing: tuple[str, int] | None = None) -> Path:
         results = {n: {"return_mean": r, "fluctuation_mean": f, "returns": [r, r],
                        "fluctuations": [f, f]} for n, (r, f) in per_noise.items()}
         (run_dir / "sweep_eval.json").write_text(json.dumps(
-            {"episodes": 2, "protocol": PROTOCOL, "results": results}))
+            {"episodes": 2, "protocol": PROTOCOL, "results": results, "point": name}))
+        (run_dir / "status.json").write_text(json.dumps({"state": "done"}))
         steps = np.arange(200, 2001, 200)
         lines = ["step,episode,return,length,terminated,fluctuation"]
         lines += [f"{s},{k + 1},{-200 + 10 * k + seed},200,0,{0.5 - 0.01 * k}"
@@ -115,7 +118,7 @@ def test_missing_runs_are_listed_and_left_out(tmp_path: Path) -> None:
              ("mlp", "0", "return"))
     assert s["n"] == 2 and s["mean"] == pytest.approx(-90.0)
     md = report.markdown(data, numbers, {})
-    assert "1 run(s) without results" in md and "RuntimeError: boom" in md
+    assert "1 run(s) left out" in md and "RuntimeError: boom" in md
 
 
 def test_figures_are_written(tmp_path: Path) -> None:
@@ -149,3 +152,92 @@ def test_report_of_a_directory_without_a_sweep(tmp_path: Path,
     with pytest.raises(SystemExit) as exc:
         report_main([str(tmp_path)])
     assert exc.value.code == 2 and "holds no sweep" in capsys.readouterr().err
+
+
+def _point_dir(sweep_dir: Path, row: str, seed: int) -> Path:
+    return next(sweep_dir.glob(f"*__{row}__s{seed}__*"))
+
+
+def _edit_eval(run_dir: Path, change: Any) -> None:
+    path = run_dir / "sweep_eval.json"
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))
+
+
+#: A damage done to point (mlp, 1) and what the report must say about it.
+DAMAGES = {
+    "empty results": (lambda d: _edit_eval(d, lambda e: e.update(results={})),
+                      "malformed: .*has no results"),
+    "a noise level missing": (lambda d: _edit_eval(d, lambda e: e["results"].pop("0.1")),
+                              r"malformed: .*noise levels \['0'\]"),
+    "copied from another point": (
+        lambda d: _edit_eval(d, lambda e: e.update(point="DoubleIntegrator-v0__mlp__s0__x")),
+        "mismatch: .*results of point 'DoubleIntegrator-v0__mlp__s0__x'"),
+    "failed after its evaluation": (
+        lambda d: (d / "status.json").write_text('{"state": "failed", "error": "E: x"}'),
+        "failed: E: x"),
+    "interrupted": (lambda d: (d / "status.json").write_text('{"state": "interrupted"}'),
+                    "^interrupted$"),
+    "a NaN score": (lambda d: (d / "sweep_eval.json").write_text(
+        (d / "sweep_eval.json").read_text().replace("-120.0", "NaN")),
+        "malformed: .*sweep_eval.json: not valid JSON .*NaN is not a number"),
+    "a missing key": (lambda d: _edit_eval(d, lambda e: e["results"]["0"].pop("return_mean")),
+                      r"malformed: .*results\['0'\] has no finite return_mean \(None\)"),
+    "a list where a table belongs": (
+        lambda d: _edit_eval(d, lambda e: e["results"].update({"0": [1, 2]})),
+        r"malformed: .*results\['0'\] is not a table"),
+    "invalid JSON": (lambda d: (d / "sweep_eval.json").write_text("{"),
+                     "malformed: .*sweep_eval.json: not valid JSON"),
+    "unfinished": (lambda d: _edit_eval(d, lambda e: e.update(step=450, total_steps=600,
+                                                             finished=False)),
+                   "unfinished: .*step 450 of 600"),
+}
+
+
+@pytest.mark.parametrize("damage", list(DAMAGES))
+def test_a_point_counts_only_when_finished_and_its_results_are_its_own(
+        tmp_path: Path, damage: str) -> None:
+    """Each damage leaves (mlp, 1) out with its reason; the cell has n = 2 and the mean of the
+    other two seeds; the report lists it and is written without a traceback."""
+    sweep_dir = make_sweep(tmp_path)
+    damage_fn, why = DAMAGES[damage]
+    damage_fn(_point_dir(sweep_dir, "mlp", 1))
+    data = report.load_sweep(sweep_dir)
+    assert len(data.missing) == 1
+    (name, reason), = data.missing.items()
+    assert "__mlp__s1__" in name and re.search(why, reason), reason
+    s = next(s for s in report.compute(data, n_resamples=200)["summaries"]
+             if (s["method"], s["noise"], s["metric"]) == ("mlp", "0", "return"))
+    assert s["n"] == 2 and s["mean"] == pytest.approx(-90.0)
+    assert report_main([str(sweep_dir), "--resamples", "200", "--no-figures"]) == 0
+    md = (sweep_dir / "report" / "report.md").read_text()
+    assert f"- `{name}`: {reason}" in md and "(n=2)" in md
+
+
+def test_results_of_another_configuration_are_left_out(tmp_path: Path) -> None:
+    sweep_dir = make_sweep(tmp_path)
+    sweep = json.loads((sweep_dir / "sweep.json").read_text())
+    for p in sweep["points"]:
+        p["config_hash"] = "a" * 16
+        _edit_eval(sweep_dir / p["name"], lambda e: e.update(config_hash="a" * 16))
+    (sweep_dir / "sweep.json").write_text(json.dumps(sweep))
+    assert not report.load_sweep(sweep_dir).missing
+    _edit_eval(_point_dir(sweep_dir, "same", 2), lambda e: e.update(config_hash="b" * 16))
+    (reason,) = report.load_sweep(sweep_dir).missing.values()
+    assert reason.startswith("mismatch:") and "config hash 'bbbbbbbbbbbbbbbb'" in reason
+
+
+@pytest.mark.parametrize("text, why", [
+    ("{", "not valid JSON"), ("[]", "not a JSON object"), ('{"name": "x"}', "no list of points"),
+    ('{"points": {}}', "no list of points"), ('{"points": [[1]]}', "point 0 is not a table"),
+    ('{"points": [{"name": "a"}]}', "point 0 is not a table"),
+])
+def test_a_malformed_sweep_json_is_one_line_naming_it(
+        tmp_path: Path, text: str, why: str, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "sweep.json").write_text(text)
+    with pytest.raises(SystemExit) as exit_:
+        report_main([str(tmp_path)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(tmp_path / "sweep.json") in err and why in err

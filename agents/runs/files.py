@@ -12,7 +12,34 @@ from typing import Any
 
 from agents.runs.checkpoint import atomic_json_save
 
-__all__ = ["check_output_dir", "check_output_file", "write_json_safely"]
+__all__ = ["check_name", "check_output_dir", "check_output_file", "inside", "write_json_safely"]
+
+
+def check_name(name: object, what: str) -> str:
+    """``name`` if it is one plain path component; ValueError naming ``what`` otherwise.
+
+    A name read from a file or a spec (a sweep's, a point's) becomes a directory: it must not
+    climb out of its root or point elsewhere, so it has no separator, is not ``.`` or ``..``,
+    and holds no NUL or control character.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{what} must be a non-empty string, got {name!r}")
+    if name in (".", "..") or "/" in name or "\\" in name or os.sep in name or \
+            any(ord(c) < 32 for c in name):
+        raise ValueError(f"{what} {name!r} is not a plain name (no path separators, '.', '..' "
+                         f"or control characters)")
+    return name
+
+
+def inside(root: str | Path, name: str, what: str) -> Path:
+    """``root / name`` once it is resolved (symbolic links followed) to a path under ``root``;
+    ValueError naming ``what`` otherwise."""
+    root = Path(root)
+    path = root / check_name(name, what)
+    resolved, base = path.resolve(), root.resolve()
+    if base not in resolved.parents:
+        raise ValueError(f"{what} {name!r} leads outside {root} (to {resolved})")
+    return path
 
 
 def check_output_dir(path: str | Path, flag: str, shown: str | Path | None = None) -> None:

@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from agents.runs.files import inside
 from agents.runs.options import command_line
 from agents.sweep.driver import plan, run_sweep
 from agents.sweep.spec import Point, SpecError, Sweep, load_spec, point_options
@@ -75,6 +76,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         sweep = load_spec(args.spec)
         sweep_dir = args.out or Path("runs") / "sweeps" / re.sub(r"[^\w.-]+", "-", sweep.name)
+        if args.out is None:  # the spec's name stays one directory under runs/sweeps
+            try:
+                inside(sweep_dir.parent, sweep_dir.name, "name")
+            except ValueError as exc:
+                raise SpecError(str(exc)) from None
         if args.workers is not None and args.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {args.workers}")
         for name in ("cpus_per_task", "gpus_per_task"):

@@ -34,8 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.runs.config import RunConfig, resolve_options
+from agents.runs.config import RunConfig, config_hash, resolve_options
 from agents.runs.evaluate import EvalProtocol, check_env_kwargs
+from agents.runs.files import check_name
 from agents.runs.options import options_from_mapping
 from agents.utils import tomllib
 from smoothgym import validation
@@ -74,6 +75,7 @@ class Point:
     eval: dict[str, Any]
     key: str
     name: str
+    config_hash: str = ""  # the run's (agents.runs.config.config_hash): its results carry it
 
     @property
     def total_steps(self) -> int:
@@ -82,7 +84,7 @@ class Point:
     def to_dict(self) -> dict[str, Any]:
         return {"index": self.index, "name": self.name, "key": self.key, "env": self.env,
                 "label": self.label, "seed": self.seed, "axes": self.axes,
-                "options": self.options, "eval": self.eval}
+                "options": self.options, "eval": self.eval, "config_hash": self.config_hash}
 
 
 @dataclass
@@ -125,6 +127,11 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
     unknown = sorted(set(spec) - set(SPEC_SECTIONS))
     if unknown:
         raise SpecError(f"unknown spec key(s) {unknown}; a spec has {', '.join(SPEC_SECTIONS)}")
+    sweep_name = spec.get("name", default_name)
+    try:  # it names the sweep's directory: runs/sweeps/<name>
+        check_name(sweep_name, "name")
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     grid = _table(spec, "grid")
     train = _table(spec, "train")
     evaluation = {**EVAL_DEFAULTS, **_table(spec, "eval")}
@@ -159,7 +166,7 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
             raise SpecError("no env: give env in [grid] or [train]")
         for key in RESERVED_TRAIN & set(options):
             raise SpecError(f"{key!r} is set by the sweep itself; remove it from the spec")
-        run_config(options)  # every check the run makes, before anything runs
+        config = run_config(options)  # every check the run makes, before anything runs
         key = point_key(options)
         if key in seen:
             raise SpecError(f"grid points {seen[key]} and {index} have the same options "
@@ -171,7 +178,7 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
                                        _slug(label), f"s{seed}", key)))
         shown = {k: (v.get("label") if k == "variant" else v) for k, v in chosen.items()}
         points.append(Point(index, str(options["env"]), label, seed, shown, options,
-                            dict(evaluation), key, name))
+                            dict(evaluation), key, name, config_hash(config)))
     _check_eval_envs(evaluation, [p.env for p in points])
     baseline = spec.get("baseline")
     labels = sorted({p.label for p in points})
@@ -179,7 +186,7 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
         raise SpecError(f"baseline {baseline!r} is not a row of the grid; rows: {labels}")
     if baseline is None and "mlp" in labels:
         baseline = "mlp"
-    return Sweep(str(spec.get("name", default_name)), str(spec.get("description", "")),
+    return Sweep(sweep_name, str(spec.get("description", "")),
                  baseline, axes, resources, points)
 
 
