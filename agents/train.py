@@ -126,6 +126,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         given = _options(given)
         if "resume" in given:
             out = given.pop("resume")
+            if given.pop("overwrite", False):
+                raise ValueError(f"--resume {out} continues the run in {out} and --overwrite "
+                                 f"replaces it: give one of them")
             if "out" in given and Path(given["out"]).resolve() != Path(out).resolve():
                 raise ValueError("--resume OUT continues the run in OUT; do not also give "
                                  "another --out")

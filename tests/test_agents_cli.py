@@ -376,6 +376,23 @@ def test_bad_arguments_fail_before_any_work(tmp_path: Path,
            "--out", "not writable")
 
 
+def test_values_the_run_cannot_use_fail_before_any_work(
+        trained_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    env = CONTROL_ENVS[0]
+    _exit2(train_main, tiny_args(env, "mlp", out, 0), capsys, "--total-steps", "positive")
+    _exit2(train_main, tiny_args(env, "mlp", out, 300, "--env-kwargs",
+                                 '{"max_episode_steps": -1}'), capsys,
+           "--env-kwargs", "max_episode_steps must be a positive integer, got -1")
+    _exit2(train_main, tiny_args(env, "mlp", out, 300, "--seed", str(2**64)), capsys,
+           "--seed must be at most 2**32 - 1", str(2**64))
+    assert not out.exists()
+    before = snapshot(trained_run)
+    _exit2(train_main, ["--resume", str(trained_run), "--overwrite", "--no-progress"], capsys,
+           "--resume", "--overwrite", "give one of them")
+    assert snapshot(trained_run) == before
+
+
 def test_bad_eval_seed_on_resume_keeps_the_config(trained_run: Path, tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "copy"

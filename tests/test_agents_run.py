@@ -47,7 +47,7 @@ def test_every_config_field_is_a_flag_and_round_trips() -> None:
 
 
 def test_double_integrator_preset_and_paper_defaults(tmp_path: Path) -> None:
-    base = ["--env", ENV, "--total-steps", "0", "--no-progress", "--eval-episodes", "0",
+    base = ["--env", ENV, "--total-steps", "1", "--no-progress", "--eval-episodes", "0",
             "--no-tensorboard"]
     assert train_main([*base, "--out", str(tmp_path / "a")]) == 0
     td3 = json.loads((tmp_path / "a" / "config.json").read_text())["td3"]
@@ -61,7 +61,7 @@ def test_double_integrator_preset_and_paper_defaults(tmp_path: Path) -> None:
 
 def test_config_file_then_flags(tmp_path: Path) -> None:
     first = tmp_path / "first"
-    assert train_main([*TINY, "--total-steps", "0", "--seed", "4", "--eval-episodes", "0",
+    assert train_main([*TINY, "--total-steps", "1", "--seed", "4", "--eval-episodes", "0",
                        "--no-tensorboard", "--out", str(first)]) == 0
     second = tmp_path / "second"
     assert train_main(["--config", str(first / "config.json"), "--out", str(second),
@@ -72,7 +72,7 @@ def test_config_file_then_flags(tmp_path: Path) -> None:
     assert {k: v for k, v in a.items() if k not in ("seed", "versions")} == \
         {k: v for k, v in b.items() if k not in ("seed", "versions")}
     toml = tmp_path / "run.toml"
-    toml.write_text(f'env = "{ENV}"\nactor = "lipsnet-g"\ntotal_steps = 0\neval_episodes = 0\n'
+    toml.write_text(f'env = "{ENV}"\nactor = "lipsnet-g"\ntotal_steps = 1\neval_episodes = 0\n'
                     '[td3]\ngamma = 0.95\nbatch_size = 32\n[actor_options]\nk_init = 2.5\n')
     third = tmp_path / "third"
     assert train_main(["--config", str(toml), "--out", str(third), "--batch-size", "16",
@@ -88,7 +88,7 @@ def test_config_file_then_flags(tmp_path: Path) -> None:
 
 def test_config_json_records_provenance(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    assert train_main([*TINY, "--total-steps", "0", "--eval-episodes", "0",
+    assert train_main([*TINY, "--total-steps", "1", "--eval-episodes", "0",
                        "--no-tensorboard", "--out", str(out)]) == 0
     versions = json.loads((out / "config.json").read_text())["versions"]
     assert versions["gymnasium"] == gym.__version__ and versions["torch"] == torch.__version__
@@ -155,7 +155,7 @@ def test_custom_actor_needs_its_module(tmp_path: Path, capsys: pytest.CaptureFix
                                        monkeypatch: pytest.MonkeyPatch) -> None:
     import sys
 
-    from agents.algorithms import actors
+    from agents.networks import actors
 
     module = tmp_path / "wide_actor_mod.py"
     module.write_text(
@@ -169,7 +169,7 @@ def test_custom_actor_needs_its_module(tmp_path: Path, capsys: pytest.CaptureFix
 
     out = tmp_path / "run"
     args = ["--env", ENV, "--critic-hidden", "8", "--no-progress"]
-    assert train_main([*args, "--actor", "test-wide", "--total-steps", "0",
+    assert train_main([*args, "--actor", "test-wide", "--total-steps", "1",
                        "--eval-episodes", "0", "--no-tensorboard", "--out", str(out)]) == 0
     actors._REGISTRY.pop("test-wide")
     sys.modules.pop("wide_actor_mod")

@@ -139,7 +139,52 @@ BAD_SPECS = {
     "unknown eval key": (GRID + TRAIN + "[eval]\nepisodez = 3\n", "unknown key.*'episodez'"),
     "option of another actor": ('[grid]\nseed = [0]\nvariant = [{label = "bad", k_init = 2.0}]\n'
                                 + TRAIN, "--k-init does not apply to actor 'mlp'"),
+    # the values the run itself rejects, each checked before any point runs
+    "negative seed": ('[grid]\nseed = [0, -1]\n' + TRAIN, "--seed must be a non-negative"),
+    "seed too large": ('[grid]\nseed = [0, 4294967296]\n' + TRAIN, "--seed must be at most"),
+    "negative total_steps": (GRID + TRAIN.replace("400", "-5"), "--total-steps must be a pos"),
+    "zero total_steps": (GRID + TRAIN.replace("400", "0"), "--total-steps must be a positive"),
+    "gamma above one": (GRID + TRAIN + "gamma = 1.5\n", r"gamma must be a number in \[0, 1\]"),
+    "nan learning rate": (GRID + TRAIN + "actor_lr = nan\n", "actor_lr must be a positive fin"),
+    "zero batch": (GRID + TRAIN + "batch_size = 0\n", "batch_size must be a positive"),
+    "zero checkpoint_every": (GRID + TRAIN.replace("checkpoint_every = 100", "checkpoint_every"
+                                                   " = 0"), "--checkpoint-every must be a pos"),
+    "learning_starts above buffer": (GRID + TRAIN.replace("learning_starts = 100",
+                                                          "learning_starts = 5000"),
+                                     r"learning_starts \(5000\) must not exceed buffer_size"),
+    "negative k_init": ('[grid]\nseed = [0]\nactor = ["lipsnet-l"]\n' + TRAIN
+                        + "k_init = -1.0\n", "k_init must be a positive"),
+    "option of another algorithm": (GRID + TRAIN + "indicator_tau = 1.0\n",
+                                    "--indicator-tau does not apply to --algo td3"),
+    "noise of another env's size": (GRID + TRAIN + "obs_noise = [0.1, 0.1, 0.1]\n",
+                                    "sigma has 3 values .* the observation has 2 dimensions"),
+    "negative max_episode_steps": (GRID + TRAIN + "env_kwargs = {max_episode_steps = -1}\n",
+                                   "max_episode_steps must be a positive integer"),
+    "nan cpus": (GRID + TRAIN + "[resources]\ncpus = nan\n", "cpus must be a positive finite"),
+    "inf cpus": (GRID + TRAIN + "[resources]\ncpus = inf\n", "cpus must be a positive finite"),
 }
+if not __import__("torch").cuda.is_available():
+    BAD_SPECS["cuda without a GPU"] = (GRID + TRAIN + 'device = "cuda"\n',
+                                       "CUDA is not available")
+
+
+def test_axis_values_that_train_alike_are_one_point(capsys: pytest.CaptureFixture[str],
+                                                   tmp_path: Path) -> None:
+    s = expand('[grid]\nobs_noise = [0, 0.0, 0.1]\nmethod = ["none", []]\n' + TRAIN)
+    assert [p.label for p in s.points] == ["obs_noise=0 none", "obs_noise=0.1 none"]
+    assert len({p.config_hash for p in s.points}) == 2 and len(s.merged) == 4
+    assert sweep.main([str(write_spec(tmp_path, 'name = "m"\n[grid]\nmethod = ["none", []]\n'
+                                      + TRAIN)), "--dry-run", "--out",
+                       str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "1 points" in out and 'method=[] trains exactly as method="none": one point' in out
+
+
+def test_distinct_values_get_distinct_labels() -> None:
+    s = expand('[grid]\nactor_lr = [0.001, 0.0010000001, 0.002]\n' + TRAIN)
+    assert [p.label for p in s.points] == ["actor_lr=0.001", "actor_lr=0.0010000001",
+                                           "actor_lr=0.002"]
+    assert len({p.name for p in s.points}) == 3
 
 
 @pytest.mark.parametrize("case", sorted(BAD_SPECS))

@@ -48,6 +48,8 @@ from smoothgym.noise import NoiseSpec
 __all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig", "config_hash",
            "resolve_options", "versions"]
 
+#: The largest run seed: NumPy's legacy RandomState, which some envs seed, takes 32 bits.
+MAX_SEED = 2**32 - 1
 #: Evaluation episodes start from reset(seed=DEFAULT_EVAL_SEED + i), away from training seeds.
 DEFAULT_EVAL_SEED = 1_000_000
 
@@ -100,11 +102,11 @@ class RunConfig:
     actor_options: dict[str, Any] = field(default_factory=dict)
     methods: tuple[MethodSpec, ...] = ()
     preset: str | None = None
-    seed: int = field(default=0, metadata=_cli("seed of everything random (>= 0)"))
+    seed: int = field(default=0, metadata=_cli("seed of everything random (0 to 2**32 - 1)"))
     obs_noise: float | list[float] | str = field(default=0.0, metadata=_cli(
         "training observation noise U(-S, S): one number, one per dimension, or 'paper' "
         "(the env's paper noise level)", kind="noise"))
-    total_steps: int = field(default=100_000, metadata=_cli("env steps to train for"))
+    total_steps: int = field(default=100_000, metadata=_cli("env steps to train for (>= 1)"))
     checkpoint_every: int = field(default=10_000, metadata=_cli(
         "env steps between checkpoints (>= 1)"))
     eval_episodes: int = field(default=10, metadata=_cli(
@@ -141,13 +143,18 @@ class RunConfig:
     def validate(self) -> None:
         """ValueError naming the flag of the first bad value."""
         for key, check in (("seed", validation.nonnegative_int),
-                           ("total_steps", validation.nonnegative_int),
+                           ("total_steps", validation.positive_int),
                            ("checkpoint_every", validation.positive_int),
                            ("eval_episodes", validation.nonnegative_int),
                            ("eval_seed", validation.nonnegative_int),
                            ("log_every", validation.positive_int),
                            ("eval_every", validation.nonnegative_int)):
             setattr(self, key, check(getattr(self, key), "--" + key.replace("_", "-")))
+        for key in ("seed", "eval_seed"):
+            if getattr(self, key) > MAX_SEED:
+                raise ValueError(f"--{key.replace('_', '-')} must be at most 2**32 - 1 (the "
+                                 f"largest seed every env's random generator takes), got "
+                                 f"{getattr(self, key)}")
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
         config_cls = ALGORITHMS[self.algo].classes()[1]

@@ -399,6 +399,11 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None,
     if not isinstance(env_kwargs, dict):
         raise ValueError(f"{flag} must be a JSON object, got {env_kwargs!r}")
     shown = json.dumps(env_kwargs)
+    if env_kwargs.get("max_episode_steps") is not None:  # gym.make takes any integer
+        try:
+            validation.positive_int(env_kwargs["max_episode_steps"], "max_episode_steps")
+        except ValueError as exc:
+            raise ValueError(f"{flag} {shown}: {exc}") from None
     try:
         env = make_env(env_id, make_kwargs=env_kwargs, record_fluctuation=False)
     except (TypeError, ValueError) as exc:

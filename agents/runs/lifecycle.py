@@ -152,6 +152,20 @@ def check_run_env_kwargs(run: RunConfig) -> None:
         check_env_kwargs(run.env, run.eval_env_kwargs, "--eval-env-kwargs")
 
 
+def check_buildable(run: RunConfig) -> None:
+    """ValueError naming the problem unless the run's agent can be built: what
+    :func:`make_agent` checks (the env and eval env kwargs, the training env with its noise,
+    the device, the env's model for a model-based algorithm, the actor with its options and
+    methods), on an agent with a one-entry replay buffer, so that every point of a sweep can be
+    checked before the first one trains."""
+    import dataclasses
+
+    check_run_env_kwargs(run)
+    cfg = dataclasses.replace(run.algo_config, buffer_size=1, learning_starts=0)
+    agent = make_agent(dataclasses.replace(run, algo_config=cfg))
+    agent.env.close()
+
+
 def make_agent(run: RunConfig) -> Any:
     """The run's agent on a fresh training env (its methods built from their specs)."""
     agent_cls, _ = ALGORITHMS[run.algo].classes()

@@ -60,6 +60,7 @@ def format_plan(sweep: Sweep, sweep_dir: Path, rows: list[tuple[Point, str]]) ->
               ("new", "resume", "evaluate", "retry", "failed", "done")}
     lines = [f"sweep {sweep.name}: {len(rows)} points ({sizes}) in {sweep_dir}",
              "  " + ", ".join(f"{n} {s}" for s, n in counts.items() if n)]
+    lines += [f"  {note}" for note in sweep.merged]
     width = max(len(p.name) for p, _ in rows)
     for p, state in rows:
         lines.append(f"  {p.index:>4}  {state:<8}  {p.name:<{width}}  "

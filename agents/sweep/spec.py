@@ -30,13 +30,14 @@ import json
 import os
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from agents.runs.config import RunConfig, config_hash, resolve_options
 from agents.runs.evaluate import EvalProtocol, check_env_kwargs
 from agents.runs.files import check_name
+from agents.runs.lifecycle import check_buildable
 from agents.runs.options import options_from_mapping
 from agents.utils import tomllib
 from smoothgym import validation
@@ -99,6 +100,7 @@ class Sweep:
     points: list[Point]
     spec_path: Path | None = None
     spec_text: str = ""
+    merged: list[str] = field(default_factory=list)  # grid combinations that were one point
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "description": self.description, "baseline": self.baseline,
@@ -152,9 +154,10 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
     if "variant" in axes:
         _check_variants(axes["variant"], train, axes)
     eval_protocol(evaluation)
-    points: list[Point] = []
+    entries: list[tuple[dict[str, Any], dict[str, Any], RunConfig]] = []
     seen: dict[str, int] = {}
-    for index, combo in enumerate(itertools.product(*axes.values())):
+    merged: list[str] = []
+    for combo in itertools.product(*axes.values()):
         chosen = dict(zip(axes, combo, strict=True))
         options = dict(train)
         for key, value in chosen.items():
@@ -167,12 +170,18 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
         for key in RESERVED_TRAIN & set(options):
             raise SpecError(f"{key!r} is set by the sweep itself; remove it from the spec")
         config = run_config(options)  # every check the run makes, before anything runs
+        same = training_key(config)
+        if same in seen:  # e.g. obs_noise 0 and 0.0, method "none" and []: one training
+            first = entries[seen[same]][0]
+            merged.append(f"{_shown(chosen)} trains exactly as {_shown(first)}: one point")
+            continue
+        seen[same] = len(entries)
+        entries.append((chosen, options, config))
+    labels = _distinct_labels([(chosen, options) for chosen, options, _ in entries], axes)
+    points: list[Point] = []
+    for index, ((chosen, options, config), label) in enumerate(zip(entries, labels,
+                                                                   strict=True)):
         key = point_key(options)
-        if key in seen:
-            raise SpecError(f"grid points {seen[key]} and {index} have the same options "
-                            f"{options}")
-        seen[key] = index
-        label = row_label(chosen, axes, options)
         seed = int(options.get("seed", 0))
         name = "__".join(filter(None, (_slug(str(options["env"]).split("/")[-1]),
                                        _slug(label), f"s{seed}", key)))
@@ -187,7 +196,7 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
     if baseline is None and "mlp" in labels:
         baseline = "mlp"
     return Sweep(sweep_name, str(spec.get("description", "")),
-                 baseline, axes, resources, points)
+                 baseline, axes, resources, points, merged=merged)
 
 
 def _table(spec: Mapping[str, Any], key: str) -> dict[str, Any]:
@@ -233,16 +242,16 @@ def point_key(options: Mapping[str, Any]) -> str:
     return hashlib.sha256(_canonical(dict(options)).encode()).hexdigest()[:10]
 
 
-def _format_value(value: Any) -> str:
+def _format_value(value: Any, exact: bool = False) -> str:
     if isinstance(value, list):
-        return "+".join(_format_value(v) for v in value) if value else "none"
+        return "+".join(_format_value(v, exact) for v in value) if value else "none"
     if isinstance(value, float):
-        return f"{value:g}"
+        return repr(value) if exact else f"{value:g}"
     return str(value)
 
 
 def row_label(chosen: Mapping[str, Any], axes: Mapping[str, list[Any]],
-              options: Mapping[str, Any]) -> str:
+              options: Mapping[str, Any], *, exact: bool = False) -> str:
     """What a report row calls a point: the varying axes except env and seed.
 
     Plain axes (algo, actor, method, variant) show their value, others ``key=value``; with
@@ -255,10 +264,38 @@ def row_label(chosen: Mapping[str, Any], axes: Mapping[str, list[Any]],
         if key == "variant":
             parts.append(value["label"])
         elif key in PLAIN_AXES:
-            parts.append(_format_value(value))
+            parts.append(_format_value(value, exact))
         else:
-            parts.append(f"{key}={_format_value(value)}")
+            parts.append(f"{key}={_format_value(value, exact)}")
     return " ".join(parts) if parts else str(options.get("actor", "mlp"))
+
+
+def _shown(chosen: Mapping[str, Any]) -> str:
+    return " ".join(f"{k}={(v['label'] if k == 'variant' else _canonical(v))}"
+                    for k, v in chosen.items())
+
+
+def _distinct_labels(entries: Sequence[tuple[dict[str, Any], dict[str, Any]]],
+                     axes: Mapping[str, list[Any]]) -> list[str]:
+    """Each point's :func:`row_label`; where two different rows would share one (0.001 and
+    0.0010000001 both print as 0.001), those rows show their values exactly instead, and
+    where that is not enough, their position in the grid too."""
+    def row(chosen: Mapping[str, Any]) -> str:
+        return _canonical({k: v for k, v in chosen.items() if k not in NOT_IN_LABEL})
+
+    labels = [row_label(chosen, axes, options) for chosen, options in entries]
+    for exact in (True, None):
+        rows_of: dict[str, set[str]] = {}
+        for (chosen, _), label in zip(entries, labels, strict=True):
+            rows_of.setdefault(label, set()).add(row(chosen))
+        clash = {label for label, rows in rows_of.items() if len(rows) > 1}
+        if not clash:
+            break
+        order = {r: i for i, r in enumerate(dict.fromkeys(row(c) for c, _ in entries))}
+        labels = [(row_label(chosen, axes, options, exact=True) if exact else
+                   f"{label} #{order[row(chosen)]}") if label in clash else label
+                  for (chosen, options), label in zip(entries, labels, strict=True)]
+    return labels
 
 
 def _slug(text: str) -> str:
@@ -301,7 +338,26 @@ def run_config(options: Mapping[str, Any]) -> RunConfig:
         value = getattr(config, key)
         if value:
             _check_make_kwargs(config.env, value, key)
+    buildable = _canonical({k: v for k, v in config.to_dict().items()
+                            if k not in ("seed", "versions", "training_path")})
+    if buildable not in _BUILDABLE:  # the seed does not change what can be built
+        try:
+            check_buildable(config)
+        except (ValueError, TypeError) as exc:
+            raise SpecError(f"[train]/[grid]: {exc}") from None
+        _BUILDABLE.add(buildable)
     return config
+
+
+#: Configurations (but for the seed) already found buildable in this process.
+_BUILDABLE: set[str] = set()
+
+
+def training_key(config: RunConfig) -> str:
+    """What makes two points the same training: the run configuration but its records of
+    versions and LipsNet's path (options given as 0 or 0.0, [] or "none" resolve alike)."""
+    return _canonical({k: v for k, v in config.to_dict().items()
+                       if k not in ("versions", "training_path")})
 
 
 def eval_protocol(evaluation: Mapping[str, Any]) -> EvalProtocol:
