@@ -32,7 +32,7 @@ from agents.methods import method_class, method_names
 from agents.networks.actors import actor_names
 from agents.runs.config import resolve_options
 from agents.runs.evaluate import format_table, noise_label
-from agents.runs.lifecycle import resume_run, train_run
+from agents.runs.lifecycle import RunFailed, resume_run, train_run
 from agents.runs.options import add_run_arguments, canonical_cli_options, read_config_file
 
 __all__ = ["build_parser", "main"]
@@ -85,9 +85,17 @@ def list_methods() -> str:
 def _print_result(result: Any) -> int:
     run = result.config
     if result.stopped_by is not None:
-        print(f"\ninterrupted by {signal.Signals(result.stopped_by).name} at step "
-              f"{result.step}: checkpoint saved; continue with  python -m agents.train "
-              f"--resume {result.run_dir}", file=sys.stderr)
+        name = signal.Signals(result.stopped_by).name
+        if result.aborted:
+            kept = ("no checkpoint was written yet" if result.checkpoint_step is None else
+                    f"the last checkpoint (step {result.checkpoint_step}) is kept")
+            print(f"\naborted by a second {name} at step {result.step}, before its "
+                  f"checkpoint: {kept}; continue with  python -m agents.train --resume "
+                  f"{result.run_dir}", file=sys.stderr)
+        else:
+            print(f"\ninterrupted by {name} at step {result.step}: checkpoint saved; "
+                  f"continue with  python -m agents.train --resume {result.run_dir}",
+                  file=sys.stderr)
         return 128 + result.stopped_by
     if result.evaluation is not None:
         ev = result.evaluation
@@ -142,6 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except KeyError as exc:  # a run configuration without a required entry
         parser.exit(2, f"{parser.prog}: error: the run configuration lacks {exc}\n")
+    except RunFailed as exc:  # diverged, or a checkpoint could not be written
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 1
     return _print_result(result)
 
 

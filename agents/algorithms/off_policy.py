@@ -62,6 +62,15 @@ _C = TypeVar("_C", bound="OffPolicyConfig")
 _A = TypeVar("_A", bound="OffPolicyAgent")
 
 
+class Diverged(ArithmeticError):
+    """Training produced a non-finite loss, action or weight at ``step``: what follows would
+    learn nothing, so the run stops (``what`` names the quantity and its value)."""
+
+    def __init__(self, step: int, what: str) -> None:
+        super().__init__(f"training diverged at step {step}: {what}")
+        self.step, self.what = step, what
+
+
 def pickle_env(env: gym.Env) -> bytes | None:
     """The env with its full state (cloudpickle: Gymnasium's wrappers hold lambdas), or None.
 
@@ -278,6 +287,8 @@ class OffPolicyAgent(DeterministicActing):
                 action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
             else:
                 action = self._act(self.obs)
+                if not np.isfinite(action).all():  # one check of act_dim numbers per step
+                    raise Diverged(self.global_step, f"the actor's action is {action.tolist()}")
                 if cfg.exploration_noise > 0:
                     action = action + self._exploration_noise()
                 action = np.clip(action, -1.0, 1.0, dtype=np.float32)
@@ -338,6 +349,21 @@ class OffPolicyAgent(DeterministicActing):
             if callback is not None and callback(self, finished) is False:
                 break
         return self
+
+    def check_finite(self) -> None:
+        """:class:`Diverged` unless every loss of the last update and every network weight is
+        finite (one read of each parameter: for the moments before a checkpoint or an
+        evaluation, not for every update)."""
+        for name, loss in self.last_losses.items():
+            value = float(loss)
+            if not np.isfinite(value):
+                raise Diverged(self.global_step, f"the {name} loss is {value}")
+        for attr, module in vars(self).items():
+            if isinstance(module, nn.Module):
+                for pname, param in module.named_parameters():
+                    if not bool(torch.isfinite(param).all()):
+                        raise Diverged(self.global_step, f"{attr}.{pname} holds non-finite "
+                                                         f"values")
 
     # -- learning rates -----------------------------------------------------------------------
 

@@ -18,6 +18,8 @@ current iteration, checkpoint and return (``RunResult.stopped_by``); a second on
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import math
 import re
 import shutil
@@ -37,6 +39,7 @@ import torch
 
 from agents.algorithms import ALGORITHMS
 from agents.algorithms.envs import describe_scoring, make_env
+from agents.algorithms.off_policy import Diverged
 from agents.methods.registry import build_methods
 from agents.runs.checkpoint import (
     CHECKPOINT_NAME,
@@ -70,12 +73,19 @@ from agents.runs.evaluate import (
 from agents.runs.files import check_output_dir, write_json_safely
 from agents.runs.logger import EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger
 
-__all__ = ["RunResult", "resume_run", "train_run"]
+__all__ = ["RunFailed", "RunResult", "resume_run", "train_run"]
 
 EVAL_NAME = "evaluation.json"
 BEST_DIR = "best"  # the best periodic evaluation's actor: OUT/best/policy.pt
+FAILED_NAME = "failed.json"  # a run that diverged: the step, the error, its last checkpoint
 RUN_FILES = (CONFIG_NAME, CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, POLICY_NAME, PROGRESS_NAME,
-             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR)
+             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR, FAILED_NAME)
+
+
+class RunFailed(RuntimeError):
+    """Training could not go on: it diverged (the run is marked failed in ``failed.json``) or
+    a checkpoint could not be written (a full disk). The message is one line saying where
+    and which checkpoint is kept; the command line prints it and exits 1."""
 
 Echo = Callable[[str], None]
 
@@ -85,9 +95,10 @@ class RunResult:
     """What :func:`train_run` / :func:`resume_run` did.
 
     ``stopped_by``: the signal that stopped training early (a checkpoint was written; resume
-    continues), else None. ``evaluation``: the final deterministic evaluation at the training
-    noise (None when the run has no evaluation episodes or was stopped), written to
-    ``evaluation_path``.
+    continues), else None; ``aborted``: a second signal stopped it before that checkpoint
+    (the last one written is kept, ``checkpoint_step``). ``evaluation``: the final
+    deterministic evaluation at the training noise (None when the run has no evaluation
+    episodes or was stopped), written to ``evaluation_path``.
     """
 
     run_dir: Path
@@ -97,6 +108,8 @@ class RunResult:
     evaluation: EvalResult | None = None
     evaluation_path: Path | None = None
     minutes: float = 0.0
+    aborted: bool = False
+    checkpoint_step: int | None = None
 
 
 def has_checkpoint(run_dir: Path) -> bool:
@@ -119,6 +132,15 @@ def training_path(actor: torch.nn.Module) -> str:
     return str(lipsnet.training_path(actor))
 
 
+class Aborted(BaseException):
+    """A second SIGINT / SIGTERM: stop at once, without the checkpoint the first one asked for
+    (a BaseException, like KeyboardInterrupt, so that no handler of errors swallows it)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
 class StopFlag:
     """SIGINT / SIGTERM request a stop at the next iteration boundary; a second one aborts."""
 
@@ -127,7 +149,7 @@ class StopFlag:
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.signum is not None:
-            raise KeyboardInterrupt
+            raise Aborted(signum)
         self.signum = signum
 
     @contextmanager
@@ -189,11 +211,14 @@ class Run:
     def __init__(self, run_dir: Path, run: RunConfig, agent: Any,
                  logger_state: Mapping[str, Any] | None, resumed: bool = False) -> None:
         self.dir, self.run, self.agent, self.resumed = run_dir, run, agent, resumed
+        self.aborted = False  # a second signal stopped training before its checkpoint
         state = dict(logger_state or {})
         self.elapsed = float(state.get("elapsed", 0.0))
         self.returns: deque[float] = deque(state.get("returns", []), maxlen=10)
         self.flucts: deque[float] = deque(state.get("flucts", []), maxlen=10)
         self.best: dict[str, Any] | None = state.get("best")  # the best periodic evaluation
+        #: the step of the last checkpoint written (None before the first one)
+        self.saved_step: int | None = agent.global_step if resumed else None
         self._t0 = time.perf_counter()
 
     @classmethod
@@ -228,6 +253,11 @@ class Run:
         if not run_dir.is_dir():
             raise ValueError(f"--resume {run_dir}: no such run directory")
         saved = read_json(run_dir / CONFIG_NAME, f"--resume {run_dir}")
+        if (run_dir / FAILED_NAME).is_file():
+            failure = read_json(run_dir / FAILED_NAME, f"--resume {run_dir}")
+            raise ValueError(f"--resume {run_dir}: the run failed ({failure.get('error')}); "
+                             f"resuming it would compute the same again: start a new run "
+                             f"with other options (--overwrite replaces this one)")
         run = RunConfig.from_dict(saved)
         given = dict(overrides or {})
         check_resume_options(given, run)
@@ -271,11 +301,34 @@ class Run:
         return cls(run_dir, run, agent, ckpt.get("logger"), resumed=True)
 
     def checkpoint(self) -> None:
+        """Save the run's state (only a finite one: :class:`Diverged` otherwise); a write that
+        fails (a full disk) is a :class:`RunFailed` saying that the previous one is intact."""
+        self.agent.check_finite()
         logger_state = {"elapsed": self.elapsed + time.perf_counter() - self._t0,
                         "returns": list(self.returns), "flucts": list(self.flucts),
                         "best": self.best}
-        save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(), logger_state,
-                        self._policy_record())
+        step = self.agent.global_step
+        try:
+            save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(),
+                            logger_state, self._policy_record())
+        except (OSError, RuntimeError) as exc:  # torch's zip writer raises RuntimeError
+            raise RunFailed(f"{_write_error(exc, self.dir)} while writing checkpoint {step} "
+                            f"in {self.dir}; {self._kept('the previous checkpoint', 'intact')}"
+                            ) from None
+        self.saved_step = step
+
+    def _kept(self, which: str = "the last good checkpoint", state: str = "kept") -> str:
+        if self.saved_step is None:
+            return "no checkpoint was written before"
+        return f"{which} (step {self.saved_step}) is {state}"
+
+    def fail(self, exc: Diverged) -> RunFailed:
+        """Mark the run failed (``failed.json``) after ``exc``; the error to raise."""
+        message = f"{exc}; {self._kept()}"
+        with contextlib.suppress(OSError):
+            atomic_json_save({"error": str(exc), "step": exc.step,
+                              "checkpoint_step": self.saved_step}, self.dir / FAILED_NAME)
+        return RunFailed(f"{message}; the run is marked failed in {self.dir / FAILED_NAME}")
 
     def _policy_record(self) -> dict[str, Any]:
         a = self.agent
@@ -291,6 +344,7 @@ class Run:
         training env and the agent's random streams are untouched, so resume stays exact.
         """
         a, run = self.agent, self.run
+        a.check_finite()
         noise = run.obs_noise if run.eval_obs_noise is None else run.eval_obs_noise
         result = evaluate_policy(a.predict, run.env, episodes=int(run.eval_episodes),
                                  obs_noise=noise, seed=int(run.eval_seed), methods=a.methods,
@@ -329,7 +383,11 @@ class Run:
         def callback(agent: Any, finished: list[dict[str, float]]) -> bool:
             now = time.perf_counter()
             sps = (agent.global_step - last["step"]) / max(now - last["t"], 1e-9)
-            train_stats = {**{f"{k}_loss": float(v) for k, v in agent.last_losses.items()},
+            losses = {k: float(v) for k, v in agent.last_losses.items()}  # read for the log
+            for name, value in losses.items():  # anyway: checking them costs nothing more
+                if not math.isfinite(value):
+                    raise Diverged(agent.global_step, f"the {name} loss is {value}")
+            train_stats = {**{f"{k}_loss": v for k, v in losses.items()},
                            **agent.training_scalars()}
             for rec in finished:
                 self.returns.append(rec["return"])
@@ -360,6 +418,11 @@ class Run:
             with stop.installed():
                 a.learn(total, callback)
                 self.checkpoint()
+        except Aborted as exc:
+            self.aborted = True
+            return exc.signum
+        except Diverged as exc:
+            raise self.fail(exc) from None
         finally:
             bar.close()
             logger.close()
@@ -388,6 +451,21 @@ class Run:
         return result, write_json_safely(payload, self.dir / EVAL_NAME)
 
 
+def _write_error(exc: BaseException, directory: Path) -> str:
+    """"no space left on device" when that is why a write failed, else the error itself."""
+    chain: list[BaseException] = []
+    while exc is not None and exc not in chain:
+        chain.append(exc)
+        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    full = any(isinstance(e, OSError) and e.errno == errno.ENOSPC for e in chain)
+    with contextlib.suppress(OSError):
+        full = full or shutil.disk_usage(directory).free == 0
+    if full:
+        return "no space left on device"
+    first = str(chain[0]).strip().splitlines()
+    return f"cannot write ({type(chain[0]).__name__}: {first[0] if first else ''})"
+
+
 def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | None,
             echo: Echo | None) -> RunResult:
     if threads is not None:
@@ -396,7 +474,8 @@ def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | N
     signum = run_obj.train(progress=progress, tensorboard=tensorboard)
     run, step = run_obj.run, run_obj.agent.global_step
     minutes = (time.perf_counter() - t0) / 60
-    result = RunResult(run_obj.dir, run, step, signum, minutes=minutes)
+    result = RunResult(run_obj.dir, run, step, signum, minutes=minutes,
+                       aborted=run_obj.aborted, checkpoint_step=run_obj.saved_step)
     if signum is not None:
         return result
     if echo is not None:
