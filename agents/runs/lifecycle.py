@@ -71,7 +71,15 @@ from agents.runs.evaluate import (
     noise_label,
 )
 from agents.runs.files import check_output_dir, write_json_safely
-from agents.runs.logger import EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger
+from agents.runs.logger import (
+    CSV_COLUMNS,
+    EVAL_COLUMNS,
+    EVAL_CSV_NAME,
+    PROGRESS_NAME,
+    TB_DIR,
+    RunLogger,
+    rows_until,
+)
 
 __all__ = ["RunFailed", "RunResult", "resume_run", "train_run"]
 
@@ -219,6 +227,9 @@ class Run:
         self.best: dict[str, Any] | None = state.get("best")  # the best periodic evaluation
         #: the step of the last checkpoint written (None before the first one)
         self.saved_step: int | None = agent.global_step if resumed else None
+        #: the evaluation clock: the step of the last periodic evaluation and their number
+        self.last_eval = int(state.get("last_eval", agent.global_step))
+        self.evaluations = int(state.get("evaluations", 0))
         self._t0 = time.perf_counter()
 
     @classmethod
@@ -286,6 +297,8 @@ class Run:
             raise ValueError(f"--resume {run_dir}: {CHECKPOINT_NAME} belongs to a different "
                              f"run than {CONFIG_NAME} (differs in {diff})")
         agent.load_state_dict(ckpt["agent"])  # ValueError on any mismatch
+        logger_state = dict(ckpt.get("logger") or {})
+        _check_logs(run_dir, agent, logger_state)
         if run.total_steps < agent.global_step:
             raise ValueError(f"--total-steps {run.total_steps} is below the checkpoint's "
                              f"step {agent.global_step}")
@@ -298,7 +311,7 @@ class Run:
             run.training_path = path_now  # what the next resume compares against
         run.versions = versions()
         atomic_json_save(run.to_dict(), run_dir / CONFIG_NAME)
-        return cls(run_dir, run, agent, ckpt.get("logger"), resumed=True)
+        return cls(run_dir, run, agent, logger_state, resumed=True)
 
     def checkpoint(self) -> None:
         """Save the run's state (only a finite one: :class:`Diverged` otherwise); a write that
@@ -306,7 +319,8 @@ class Run:
         self.agent.check_finite()
         logger_state = {"elapsed": self.elapsed + time.perf_counter() - self._t0,
                         "returns": list(self.returns), "flucts": list(self.flucts),
-                        "best": self.best}
+                        "best": self.best, "last_eval": self.last_eval,
+                        "evaluations": self.evaluations}
         step = self.agent.global_step
         try:
             save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(),
@@ -364,6 +378,7 @@ class Run:
                                "run": run.to_dict(), **self._policy_record(),
                                "evaluation": scores}, best_dir / POLICY_NAME)
         logger.evaluation(a.global_step, scores, best=is_best)
+        self.last_eval, self.evaluations = a.global_step, self.evaluations + 1
 
     def train(self, *, progress: bool, tensorboard: bool) -> int | None:
         """Train to total_steps; returns the signal number if stopped by one."""
@@ -376,7 +391,7 @@ class Run:
         self._t0 = time.perf_counter()
         stop = StopFlag()
         last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
-                "step": a.global_step, "eval": a.global_step}
+                "step": a.global_step}
         bar = tqdm(total=total, initial=a.global_step, unit="step", disable=not progress,
                    dynamic_ncols=True, desc=f"{run.actor} on {run.env}")
 
@@ -406,9 +421,8 @@ class Run:
                 if self.flucts:
                     post["fluct"] = f"{np.mean(self.flucts):.3g}"
                 bar.set_postfix(post, refresh=False)
-            if run.eval_every > 0 and agent.global_step - last["eval"] >= run.eval_every:
-                self.periodic_evaluation(logger)
-                last["eval"] = agent.global_step
+            if run.eval_every > 0 and agent.global_step - self.last_eval >= run.eval_every:
+                self.periodic_evaluation(logger)  # on the clock of the uninterrupted run
             if agent.global_step - last["ckpt"] >= run.checkpoint_every:
                 self.checkpoint()
                 last["ckpt"] = agent.global_step
@@ -449,6 +463,32 @@ class Run:
                    "scoring": describe_scoring(run.env, run.score_all_steps),
                    "results": {noise_label(run.obs_noise): result.to_dict()}}
         return result, write_json_safely(payload, self.dir / EVAL_NAME)
+
+
+def _check_logs(run_dir: Path, agent: Any, logger_state: dict[str, Any]) -> None:
+    """ValueError unless ``progress.csv`` and ``eval.csv`` hold every row up to the checkpoint
+    (one per finished episode; one per periodic evaluation), so that resume continues them
+    exactly instead of silently restarting a deleted or damaged log. A checkpoint written
+    before the evaluation clock was recorded gets it from ``eval.csv``."""
+    step = agent.global_step
+    kept = {}
+    for name, columns in ((PROGRESS_NAME, CSV_COLUMNS), (EVAL_CSV_NAME, EVAL_COLUMNS)):
+        path = run_dir / name
+        text = rows_until(path, step, columns) if path.is_file() else ""
+        kept[name] = [line.split(",", 1)[0] for line in text.splitlines()[1:]]
+    wanted = {PROGRESS_NAME: agent.episodes}
+    if "evaluations" in logger_state:
+        wanted[EVAL_CSV_NAME] = int(logger_state["evaluations"])
+    else:  # an earlier version's checkpoint: the clock from the evaluations logged
+        logger_state["evaluations"] = len(kept[EVAL_CSV_NAME])
+        logger_state["last_eval"] = int(kept[EVAL_CSV_NAME][-1]) if kept[EVAL_CSV_NAME] else 0
+    for name, n in wanted.items():
+        if len(kept[name]) != n:
+            raise ValueError(
+                f"--resume {run_dir}: {name} holds {len(kept[name])} complete rows up to the "
+                f"checkpoint's step {step}, the checkpoint {n} (the file was deleted, "
+                f"replaced or damaged): restore it, or start the run again with --overwrite; "
+                f"resuming would lose its rows silently")
 
 
 def _write_error(exc: BaseException, directory: Path) -> str:
