@@ -70,3 +70,45 @@ def test_a_lost_log_is_refused_not_restarted(uninterrupted: Path, tmp_path: Path
     err = capsys.readouterr().err
     assert f"{name} holds" in err and "complete rows up to the checkpoint's step 600" in err
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+def _actor(run_dir: Path) -> dict[str, torch.Tensor]:
+    return load_file(run_dir / "policy.pt", POLICY_FORMAT)["actor"]
+
+
+def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return all(torch.equal(a[k], b[k]) for k in a)
+
+
+MODEL_BASED = ["--env", DI, "--algo", "infadp", "--learning-starts", "8", "--buffer-size",
+               "1000", "--actor-hidden", "8", "--critic-hidden", "8", "--checkpoint-every",
+               "1000", "--eval-episodes", "0", "--no-progress", "--no-tensorboard"]
+
+
+@pytest.mark.parametrize("first, schedule, changes", [
+    (448, "constant", []),  # train_freq 8 divides 448: exact
+    (450, "constant", ["cut to 2 env steps (train_freq 8) and 1 update(s)"]),
+    (448, "linear", ["linear learning-rate schedule decayed toward step 448 until step 448"]),
+])
+def test_a_model_based_extension_records_exactly_what_it_changes(
+        tmp_path: Path, first: int, schedule: str, changes: list[str]) -> None:
+    import json
+    import warnings
+
+    args = [*MODEL_BASED, "--lr-schedule", schedule]
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    total = 2 * first
+    assert train_main([*args, "--total-steps", str(total), "--out", str(whole)]) == 0
+    assert train_main([*args, "--total-steps", str(first), "--out", str(part)]) == 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert train_main(["--resume", str(part), "--total-steps", str(total),
+                           "--no-progress", "--no-tensorboard"]) == 0
+    (ext,) = json.loads((part / "config.json").read_text())["extensions"]
+    assert (ext["step"], ext["from_total_steps"], ext["to_total_steps"]) == (first, first,
+                                                                              total)
+    assert ext["exact"] is (not changes) and len(ext["changes"]) == len(changes)
+    for want, got in zip(changes, ext["changes"], strict=True):
+        assert want in got
+    assert any("not the run trained" in str(w.message) for w in caught) is bool(changes)
+    assert _same(_actor(part), _actor(whole)) is (not changes)  # the record tells the truth

@@ -350,6 +350,27 @@ class OffPolicyAgent(DeterministicActing):
                 break
         return self
 
+    def extension_changes(self, old_total: int, new_total: int) -> list[str]:
+        """What continuing this agent, trained toward ``old_total`` steps and now at
+        ``global_step``, to ``new_total`` changes against training ``new_total`` in one go
+        (empty: the extension is exact).
+
+        Two things can differ. The iteration that reached ``old_total`` was cut short when
+        ``train_freq`` does not divide it (fewer env steps, and its updates after them); and a
+        ``"linear"`` learning-rate schedule decayed toward ``old_total``, its horizon then.
+        """
+        cfg, step = self.config, self.global_step
+        changes = []
+        cut = step % cfg.train_freq
+        if cut and step >= old_total:
+            changes.append(f"the iteration that ended at step {step} was cut to {cut} env "
+                           f"steps (train_freq {cfg.train_freq}) and "
+                           f"{self._gradient_steps(cut)} update(s) at the old total")
+        if getattr(cfg, "lr_schedule", "constant") != "constant" and step > 0:
+            changes.append(f"the {cfg.lr_schedule} learning-rate schedule decayed toward step "
+                           f"{old_total} until step {step}, and toward {new_total} after it")
+        return changes
+
     def check_finite(self) -> None:
         """:class:`Diverged` unless every loss of the last update and every network weight is
         finite (one read of each parameter: for the moments before a checkpoint or an

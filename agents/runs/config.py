@@ -135,6 +135,9 @@ class RunConfig:
     algo_config: Any = field(default_factory=_default_algo_config)
     training_path: str | None = None
     versions: dict[str, Any] = field(default_factory=dict)
+    #: each --resume that raised total_steps: the step, the old and new totals, and what it
+    #: changed against training the new total in one go (empty when exact)
+    extensions: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.methods = parse_methods(self.methods)
@@ -219,12 +222,14 @@ class RunConfig:
         return cls(**d, algo_config=config_cls.from_dict(table or {}))
 
 
-#: Options that may differ on resume (they do not change what is computed).
+#: Options that may differ on resume: they do not change what is computed, except that raising
+#: ``total_steps`` (extending a run) can, when a cut last iteration or a linear learning-rate
+#: schedule is involved; config.json's ``extensions`` records exactly what it changed.
 RESUME_MUTABLE = frozenset({"total_steps", "checkpoint_every", "eval_episodes", "eval_seed",
                             "log_every", "score_all_steps", "eval_every", "eval_obs_noise",
                             "eval_env_kwargs", "best_criterion"})
 #: Fields that are not the run's identity (recorded for information).
-INFORMATIONAL = frozenset({"versions", "training_path"})
+INFORMATIONAL = frozenset({"versions", "training_path", "extensions"})
 
 
 def identity(run: RunConfig) -> dict[str, Any]:

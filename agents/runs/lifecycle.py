@@ -302,6 +302,18 @@ class Run:
         if run.total_steps < agent.global_step:
             raise ValueError(f"--total-steps {run.total_steps} is below the checkpoint's "
                              f"step {agent.global_step}")
+        old_total = int(saved.get("total_steps", run.total_steps))
+        if run.total_steps > old_total:  # an extension: record whether it is exact
+            changes = agent.extension_changes(old_total, int(run.total_steps))
+            run.extensions = [*run.extensions, {
+                "step": agent.global_step, "from_total_steps": old_total,
+                "to_total_steps": int(run.total_steps), "exact": not changes,
+                "changes": changes}]
+            if changes:
+                warnings.warn(f"--resume {run_dir} --total-steps {run.total_steps}: the "
+                              f"extension is not the run trained {run.total_steps} steps in one "
+                              f"go: {'; '.join(changes)} (recorded in config.json)",
+                              stacklevel=2)
         path_now = training_path(agent.actor)
         if path_now != run.training_path:
             warnings.warn(f"--resume {run_dir}: the run trained on LipsNet's "
@@ -552,7 +564,11 @@ def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
 
     ``overrides`` are canonical run options; only those that do not change what is computed
     may differ from the saved ones (:data:`~agents.runs.config.RESUME_MUTABLE`, e.g.
-    ``total_steps`` to extend a run).
+    ``total_steps`` to extend a run). An extension equals training the new total in one go
+    unless the last iteration was cut at the old total (``train_freq`` does not divide it) or
+    a linear learning-rate schedule decayed toward the old total: then it warns, and
+    config.json's ``extensions`` records exactly what changed
+    (:meth:`~agents.algorithms.off_policy.OffPolicyAgent.extension_changes`).
     """
     if threads is not None and int(threads) < 1:
         raise ValueError(f"--threads must be >= 1, got {threads}")
