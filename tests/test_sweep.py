@@ -3,6 +3,7 @@ mid-way and rerun (nothing lost, nothing finished recomputed, the same results e
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -510,3 +511,55 @@ def test_ray_sweep_killed_and_rerun_matches_local(ray_address: str, spec_file: P
     # the same per-point results as the local backend, point by point (CPU, one thread each)
     assert results(out) == results(local_sweep)
     assert len(results(out)) == 4
+
+
+def _gone(pid: int) -> bool:
+    """Whether ``pid`` has exited (a zombie no one has reaped yet counts as exited)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return not _alive(pid)
+    return state in ("Z", "X")
+
+
+def test_workers_stop_when_their_driver_is_killed(tmp_path: Path) -> None:
+    """SIGKILL reaches the driver alone: its worker notices, checkpoints and stops."""
+    spec = write_spec(tmp_path, 'name = "orphan"\n[grid]\nseed = [0]\n'
+                      + TRAIN.replace("total_steps = 400", "total_steps = 10000000") + EVAL)
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "agents.sweep", str(spec), "--out", str(out),
+                             "--workers", "1", "--no-progress"], env=_env(), cwd=REPO,
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 180
+        point = None
+        while point is None or not (point / "checkpoint.pt").exists():
+            assert time.monotonic() < deadline and proc.poll() is None
+            points = _points(out) if out.is_dir() else []
+            point = points[0] if points else None
+            time.sleep(0.1)
+        worker = sweep.read_status(point)["pid"]
+        os.kill(proc.pid, signal.SIGKILL)  # the driver only, not its process group
+        proc.wait()
+        while not _gone(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _gone(worker), "the worker outlived its driver"
+        assert sweep.read_status(point)["state"] == "interrupted"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_a_locked_point_is_left_to_its_holder(tmp_path: Path) -> None:
+    from agents.sweep.point import point_lock, run_point, task_of
+
+    s = expand('name = "lock"\n[grid]\nseed = [0]\n' + TRAIN + EVAL)
+    task = task_of(s.points[0], tmp_path, s.resources)
+    run_dir = Path(task["dir"])
+    run_dir.mkdir(parents=True)
+    with point_lock(run_dir) as holder:
+        assert holder is None
+        result = run_point(task)
+    assert result["state"] == "busy" and f"pid {os.getpid()}" in result["error"]
+    assert sorted(p.name for p in run_dir.iterdir()) == [".point.lock"]  # nothing touched

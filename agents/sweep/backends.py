@@ -23,12 +23,35 @@ class _Worker:
     task: int | None = None
 
 
-def _worker_loop(conn: Any) -> None:
-    """A local worker process: run the tasks it is sent until it gets None."""
+#: How often a local worker checks that its driver is alive, and how long it gives its point
+#: to checkpoint and stop once the driver is gone.
+PARENT_POLL_S = 1.0
+ORPHAN_GRACE_S = 120.0
+
+
+def _stop_when_orphaned(parent: int) -> None:
+    """In a worker: once the driver ``parent`` is gone (even SIGKILLed), stop the point as a
+    SIGTERM would (it checkpoints and records itself interrupted), then exit."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(ORPHAN_GRACE_S)
+        os._exit(1)  # the point did not stop in time: its last checkpoint is kept
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _worker_loop(conn: Any, parent: int | None = None) -> None:
+    """A local worker process: run the tasks it is sent until it gets None, or until its
+    driver dies (no orphan keeps training)."""
     # agents.train turns SIGINT / SIGTERM into a checkpoint and a clean stop while it trains;
     # elsewhere (evaluation, between points) they stop the point with KeyboardInterrupt.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    _stop_when_orphaned(os.getppid() if parent is None else parent)
     while True:
         try:
             task = conn.recv()
@@ -36,7 +59,11 @@ def _worker_loop(conn: Any) -> None:
             return
         if task is None:
             return
-        conn.send(run_point(task))
+        result = run_point(task)
+        try:
+            conn.send(result)
+        except (BrokenPipeError, EOFError, OSError):  # the driver is gone
+            return
 
 
 class LocalBackend:
@@ -59,7 +86,8 @@ class LocalBackend:
         worker = next((w for w in self.workers if w.task is None), None)
         if worker is None:
             parent, child = self.ctx.Pipe()
-            process = self.ctx.Process(target=_worker_loop, args=(child,), daemon=True)
+            process = self.ctx.Process(target=_worker_loop, args=(child, os.getpid()),
+                                       daemon=True)
             process.start()
             child.close()
             worker = _Worker(process, parent)

@@ -167,6 +167,9 @@ def run_sweep(sweep: Sweep, sweep_dir: str | os.PathLike[str], *, backend: str =
                         outcome.done.append(name)
                     elif state == "interrupted":
                         outcome.interrupted.append(name)
+                    elif state == "busy":  # an earlier driver's worker still trains it
+                        outcome.interrupted.append(name)
+                        write(f"busy: {name}: {result.get('error')}; rerun when it ends")
                     else:
                         error = result.get("error") or "unknown error"
                         outcome.failed[name] = error

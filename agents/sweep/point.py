@@ -26,6 +26,7 @@ from agents.sweep.state import (
     EVAL_FILE,
     LOG_FILE,
     POINT_FILE,
+    POINT_LOCK,
     point_state,
     read_status,
     set_status,
@@ -93,14 +94,55 @@ def _train(task: Mapping[str, Any], run_dir: Path, action: str) -> int | None:
     return result.stopped_by
 
 
-def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
-    """Train (or resume) and evaluate one point; the outcome is in status.json.
+@contextlib.contextmanager
+def point_lock(run_dir: Path) -> Iterator[int | None]:
+    """Hold the point's lock (``.point.lock``, an exclusive ``flock``): yields None, or the
+    pid of the process that holds it already (then nothing of the point may be touched).
 
-    Returns ``{"name", "state", "error"}``: state ``done``, ``interrupted`` or ``failed``.
-    Raises only Ray's own exit request, after recording the point as ``interrupted``.
+    The lock dies with its holder, so a killed worker never leaves a point locked, and a
+    worker that outlived its driver keeps a rerun's worker off the point it trains.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        yield None
+        return
+    with (run_dir / POINT_LOCK).open("a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip()
+            yield int(holder) if holder.isdigit() else -1
+            return
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        try:
+            yield None
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
+    """Train (or resume) and evaluate one point, holding its lock; the outcome is in
+    status.json.
+
+    Returns ``{"name", "state", "error"}``: state ``done``, ``interrupted``, ``failed``, or
+    ``busy`` when another process holds the point (it is left alone). Raises only Ray's own
+    exit request, after recording the point as ``interrupted``.
     """
     run_dir = Path(task["dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
+    with point_lock(run_dir) as holder:
+        if holder is not None:
+            return {"name": task["point"]["name"], "state": "busy",
+                    "error": f"another process (pid {holder}) is training it"}
+        return _run_locked(task, run_dir)
+
+
+def _run_locked(task: Mapping[str, Any], run_dir: Path) -> dict[str, Any]:
     point = task["point"]
     started = time.time()
     attempts = int(read_status(run_dir).get("attempts", 0)) + 1

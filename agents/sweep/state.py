@@ -24,6 +24,7 @@ EVAL_FILE = "sweep_eval.json"
 ERROR_FILE = "error.txt"
 LOG_FILE = "sweep.log"
 LOCK_FILE = ".sweep.lock"
+POINT_LOCK = ".point.lock"  # held by the one process that trains the point
 
 __all__ = ["EVAL_FILE", "POINT_FILE", "STATUS_FILE", "SWEEP_FILE", "evaluation_matches",
            "last_step", "point_state", "read_status", "set_status"]
