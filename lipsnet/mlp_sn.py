@@ -44,6 +44,12 @@ class MLPSN(nn.Module):
         activation: factory of a 1-Lipschitz-known activation (ReLU default); its Lipschitz
             constant enters ``lipschitz_bound``.
         n_power_iterations: power-iteration steps per training forward pass.
+
+    Saving: through ``state_dict()`` (weights, scales and the power iteration's vectors),
+    loaded into an MLPSN built with the same arguments; that round trip is exact. The module
+    itself cannot be pickled or saved whole (``torch.save(net)``, ``pickle.dumps(net)``):
+    torch refuses to serialise parametrised modules ("only supported through state_dict()").
+    ``copy.deepcopy`` works (TD3's target actor).
     """
 
     def __init__(

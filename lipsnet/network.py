@@ -129,7 +129,8 @@ class LipsNet(nn.Module):
         hidden = check.sizes(hidden_sizes, "hidden_sizes")
         k_hidden = check.sizes(k_hidden_sizes, "k_hidden_sizes")
         self.k_init = check.positive_real(k_init, "k_init")
-        self.eps = check.positive_real(eps, "eps")
+        self.eps = check.representable_real(check.positive_real(eps, "eps"), "eps",
+                                            torch.get_default_dtype())
         self.penalty = check.nonnegative_real(penalty, "penalty")
         self.norm = check.one_of(norm, "norm", _NORMS)
         self.jacobian_method = check.one_of(jacobian, "jacobian", _JACOBIAN_METHODS)
@@ -198,7 +199,7 @@ class LipsNet(nn.Module):
     def _prepare(self, x: Tensor, f: MLPTensors) -> tuple[Tensor, bool]:
         """Validate x; return it as (B, in) and whether it was unbatched."""
         if not isinstance(x, Tensor):
-            raise TypeError(f"x must be a torch.Tensor, got {type(x).__name__}")
+            check.input_tensor(x, None, training=False)  # the shared message
         unbatched = x.dim() == 1
         if unbatched:
             x = x.unsqueeze(0)
@@ -211,21 +212,7 @@ class LipsNet(nn.Module):
             raise ValueError(
                 f"x must have {self.in_features} features in its last dim, got {tuple(x.shape)}"
             )
-        dtype = f.weights[0].dtype
-        if x.dtype != dtype:
-            raise TypeError(
-                f"x has dtype {x.dtype} but the network's parameters are {dtype}; "
-                "convert one of them (x.to(...) or net.to(...))"
-            )
-        if self.training:
-            # One reduction instead of isfinite().all(): NaN/inf anywhere make the sum
-            # non-finite (an overflowing sum of huge finite values is then re-checked exactly).
-            try:
-                total = float(x.detach().sum())
-            except RuntimeError:  # inside torch.func.vmap a data-dependent check cannot run
-                total = 0.0
-            if not math.isfinite(total) and not bool(torch.isfinite(x).all()):
-                raise ValueError("x contains NaN or inf (checked in training mode)")
+        check.input_tensor(x, f.weights[0].dtype, training=self.training)
         return x, unbatched
 
     def _k(self, x: Tensor) -> Tensor:

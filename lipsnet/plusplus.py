@@ -128,6 +128,9 @@ class LipsNetPlusPlus(nn.Module):
         self.mlp = nn.Sequential(*layers)
 
     def _window(self, x: Tensor) -> Tensor:
+        """``x`` as ``(B, history, obs_dim)``, checked as LipsNet checks its input (a float
+        tensor of the network's dtype, finite in training)."""
+        check.input_tensor(x, self.filter_kernel.dtype, training=self.training)
         if x.dim() == 2 and x.shape[1] == self.history * self.obs_dim:
             return x.reshape(x.shape[0], self.history, self.obs_dim)
         if x.dim() == 3 and tuple(x.shape[1:]) == (self.history, self.obs_dim):
@@ -163,12 +166,23 @@ class LipsNetPlusPlus(nn.Module):
 
     def penalty_loss(self, x: Tensor) -> Tensor:
         """``lambda_t sum |W|^2 + lambda_k mean ||J||_F`` at ``x``, to add by hand (with
-        ``auto_penalty=False``; with it on, adding this would count the penalty twice)."""
-        return self._penalty(self.filtered(x))
+        ``auto_penalty=False``; with it on, adding this would count the penalty twice); 0 for
+        an empty batch, as LipsNet's (a zero that keeps the kernel in the graph)."""
+        window = self._window(x)
+        if window.shape[0] == 0:
+            return self.filter_kernel.sum() * 0.0
+        return self._penalty(self.filtered(window))
 
     def forward(self, x: Tensor) -> Tensor:
-        """The action; in train mode with grad on, backward also adds the penalties' gradient."""
-        z = self.filtered(x)
+        """The action; in train mode with grad on, backward also adds the penalties' gradient.
+
+        An empty batch ``(0, ...)`` gives an empty ``(0, act_dim)`` action (the FFT is not
+        run on it) and no penalty, as LipsNet.
+        """
+        window = self._window(x)
+        if window.shape[0] == 0:  # torch's FFT fails on empty batches (MKL)
+            return self.mlp(window[:, -1, :])  # (0, obs_dim), still in the graph
+        z = self.filtered(window)
         out = self.mlp(z)
         inject = (
             self.auto_penalty

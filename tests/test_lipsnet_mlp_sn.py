@@ -87,3 +87,28 @@ def test_empty_batch() -> None:
     for training in (True, False):
         net.train(training)
         assert net(torch.zeros(0, 3)).shape == (0, 2)
+
+
+def test_saved_through_its_state_dict_not_whole(tmp_path) -> None:  # noqa: ANN001
+    """What the docstring promises: the state_dict round trip is exact (power-iteration
+    vectors included); the module itself does not pickle (torch's parametrize refuses)."""
+    import io
+    import pickle
+
+    from lipsnet import MLPSN
+
+    torch.manual_seed(0)
+    net = MLPSN(3, 2, (8, 8), [1.0, 2.0, 0.5])
+    x = torch.randn(5, 3)
+    for _ in range(3):
+        net.train()(x)  # move the power iteration's vectors
+    buf = io.BytesIO()
+    torch.save(net.state_dict(), buf)
+    buf.seek(0)
+    again = MLPSN(3, 2, (8, 8), [1.0, 2.0, 0.5])
+    again.load_state_dict(torch.load(buf, weights_only=True))
+    for mode in ("eval", "train"):
+        assert torch.equal(getattr(net, mode)()(x), getattr(again, mode)()(x))
+    with pytest.raises(RuntimeError, match="state_dict"):
+        pickle.dumps(net)
+    assert "state_dict()" in MLPSN.__doc__ and "cannot be pickled" in MLPSN.__doc__

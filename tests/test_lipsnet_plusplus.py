@@ -139,3 +139,40 @@ def test_jacobian_of_the_network_in_train_mode() -> None:
     jac_train = torch.func.jacrev(lambda v: net(v[None])[0])(x)
     jac_eval = torch.func.jacrev(lambda v: net.eval()(v[None])[0])(x)
     torch.testing.assert_close(jac_train, jac_eval)
+
+
+@pytest.mark.parametrize("fft", ["1d", "2d"])
+def test_inputs_checked_as_lipsnet_checks_them(fft: str) -> None:
+    """The same errors as LipsNet's for NaN/inf in training, integer tensors and NumPy input,
+    and an empty batch is an empty action (forward, backward, penalty) instead of an FFT
+    error."""
+    from lipsnet import LipsNet
+
+    net = LipsNetPlusPlus(obs_dim=2, act_dim=1, history=4, fft=fft, jacobian_penalty=0.1)
+    ref = LipsNet(8, 1)
+    bad = [torch.full((3, 8), float("nan")), torch.full((3, 8), float("inf")),
+           torch.zeros(3, 8, dtype=torch.int64), np.zeros((3, 8), np.float32)]
+    for x in bad:
+        with pytest.raises((TypeError, ValueError)) as got:
+            net.train()(x)
+        with pytest.raises(type(got.value)) as want:
+            ref.train()(x)
+        assert str(got.value) == str(want.value)
+    net.eval()(torch.full((3, 8), float("nan")))  # eval mode skips the finiteness check
+    net.train()
+    empty = torch.zeros(0, 8, requires_grad=True)
+    out = net(empty)
+    assert out.shape == (0, 1)
+    out.sum().backward()
+    assert empty.grad is not None and empty.grad.shape == (0, 8)
+    penalty = net.penalty_loss(empty)
+    assert penalty.item() == 0.0 and penalty.requires_grad
+
+
+def test_an_eps_that_is_zero_in_float32_is_refused() -> None:
+    from lipsnet import LipsNet
+
+    assert np.float32(1e-50) == 0
+    with pytest.raises(ValueError, match="eps must be at least 1.18e-38"):
+        LipsNet(2, 1, eps=1e-50)
+    assert LipsNet(2, 1, eps=1e-30).eps == 1e-30
