@@ -400,3 +400,26 @@ def test_atomic_write_keeps_the_old_file_on_failure(tmp_path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["file.bin"]  # no temp file left
     atomic_write(target, lambda f: f.write(b"new"))
     assert target.read_bytes() == b"new"
+
+
+def test_the_target_action_is_clamped_after_the_noise() -> None:
+    """A saturated target actor (outputs exactly +1 and -1): noise pushes its actions past
+    the bounds, and the critic must see them clamped back to [-1, 1]."""
+    env = make_env("SmoothGym/DoubleIntegrator-v0", record_fluctuation=False)
+    agent = TD3(env, config=TD3Config(**SMALL), seed=0)
+    last = [m for m in agent.actor_target.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(50.0)  # tanh(50) == 1.0 in float32: saturated
+    next_obs = torch.randn(6, 2)
+    noise = torch.tensor([[0.25], [-0.25], [0.1], [-0.1], [0.0], [0.2]])
+    captured: list[torch.Tensor] = []
+    orig = agent.critic_target.forward
+    agent.critic_target.forward = lambda o, a, params=None: (captured.append(a), orig(o, a))[1]
+    y = agent.compute_target(torch.zeros(6, 1), torch.zeros(6, 1), next_obs, noise)
+    with torch.no_grad():
+        assert torch.equal(agent.actor_target(next_obs), torch.ones(6, 1))
+        expected_a = torch.tensor([[1.0], [0.75], [1.0], [0.9], [1.0], [1.0]])
+        assert torch.equal(captured[0], expected_a)
+        expected_y = agent.config.gamma * orig(next_obs, expected_a).amin(dim=0)
+    torch.testing.assert_close(y, expected_y)  # rewards 0, not terminated: gamma min Q

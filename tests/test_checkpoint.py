@@ -246,3 +246,27 @@ def test_cli_resume_continues_from_the_previous_good_checkpoint(run_dir: Path,
     assert _step(resumed) == _step(original) == 250
     for name, tensor in original["agent"]["actor"].items():
         assert torch.equal(resumed["agent"]["actor"][name], tensor), name
+
+
+def test_swapped_equal_size_records_are_refused(run_dir: Path, tmp_path: Path) -> None:
+    """Two equal-size tensor records renamed into each other's place (bytes, sizes and order
+    unchanged, CRCs valid): torch.load would return the weights swapped; the digest covers
+    the record names, so the file is refused."""
+    src = run_dir / POLICY_NAME
+    with zipfile.ZipFile(src) as archive:
+        infos = [i for i in archive.infolist() if "/data/" in i.filename
+                 and not i.filename.split("/", 1)[1].startswith(".data")]
+        sizes: dict[int, list[str]] = {}
+        for info in infos:
+            sizes.setdefault(info.file_size, []).append(info.filename)
+        a, b = next(names[:2] for names in sizes.values() if len(names) > 1)
+        swapped = tmp_path / POLICY_NAME
+        with zipfile.ZipFile(swapped, "w", zipfile.ZIP_STORED) as out:
+            for info in archive.infolist():
+                name = {a: b, b: a}.get(info.filename, info.filename)
+                out.writestr(name, archive.read(info.filename))
+    original = torch.load(src, weights_only=True)["actor"]
+    damaged = torch.load(swapped, weights_only=True)["actor"]  # reads without complaint
+    assert any(not torch.equal(original[k], damaged[k]) for k in original)
+    with pytest.raises(IntegrityError, match="SHA-256 of its records"):
+        verify_file(swapped)

@@ -223,3 +223,41 @@ def test_combined_methods_sum_their_terms() -> None:
         m.actor_loss(c).backward()
         separate += c.actor.weight.grad
     torch.testing.assert_close(summed, separate)
+
+
+def test_l2c2_interpolates_on_the_side_of_s_toward_s_next() -> None:
+    """With a nonlinear actor and critic the two sides of s give different losses (a linear
+    pair cannot tell them apart): only s + scale (s' - s) u matches the method."""
+    actor = nn.Sequential(actor_net(), nn.Tanh())
+
+    class TanhTwin(TwinLinear):
+        def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+            return torch.tanh(super().forward(obs, act))
+
+    t = lambda x: torch.tensor(x)  # noqa: E731
+    batch = SimpleNamespace(obs=t(S), next_obs=t(S_NEXT), prev_obs=t(S_PREV),
+                            actions=t(A_REPLAY), rewards=torch.zeros(3, 1),
+                            terminated=torch.zeros(3, 1))
+    ctx = UpdateContext(actor=actor, critic=TanhTwin().double(), batch=batch,
+                        actions=actor(batch.obs), generator=torch.Generator().manual_seed(13))
+    method = make_method("l2c2", {"scale": 2.0, "critic_gain": 1.0})
+    actor_loss, critic_loss = method.actor_loss(ctx).item(), method.critic_loss(ctx).item()
+    u_actor, u_critic = draws(13, "uniform", 2)
+
+    def pi_tanh(s: np.ndarray) -> np.ndarray:
+        return np.tanh(pi(s))
+
+    def q_tanh(s: np.ndarray) -> np.ndarray:
+        return np.tanh(np.concatenate([s, A_REPLAY], 1) @ C.T)
+
+    def by_hand(sign: float) -> tuple[float, float]:
+        s_a = S + sign * 2.0 * (S_NEXT - S) * u_actor
+        s_c = S + sign * 2.0 * (S_NEXT - S) * u_critic
+        a = np.mean(l2c2_weight(u_actor) * ((pi_tanh(S) - pi_tanh(s_a)) ** 2).sum(axis=1))
+        c = np.mean(l2c2_weight(u_critic) * ((q_tanh(S) - q_tanh(s_c)) ** 2).mean(axis=1))
+        return a, c
+
+    (right_a, right_c), (wrong_a, wrong_c) = by_hand(1.0), by_hand(-1.0)
+    assert actor_loss == pytest.approx(right_a, rel=1e-10)
+    assert critic_loss == pytest.approx(right_c, rel=1e-10)
+    assert abs(wrong_a - right_a) > 0.05 * right_a and abs(wrong_c - right_c) > 0.05 * right_c

@@ -124,3 +124,21 @@ def test_column_intervals_agree_with_one_column_at_a_time() -> None:
     assert low[2] == high[2] == 1.5
     single = stats.iqm_ci_columns(a[:1])
     assert np.array_equal(single[1], single[0])
+
+
+def test_iqm_cuts_a_quarter_from_each_end() -> None:
+    """Samples on which a trim fraction of 0.2 (one score from each end of 8) and 0.25 (two)
+    differ, by hand, and a sort-and-cut reference on random samples of every size."""
+    x = [0.0, 0.0, 0.0, 1.0, 10.0, 20.0, 30.0, 1000.0]
+    assert stats.iqm(x) == pytest.approx((0 + 1 + 10 + 20) / 4)  # 0.2 would give 61 / 6
+    rng = np.random.default_rng(0)
+    differ = 0
+    for n in range(1, 41):
+        sample = rng.standard_exponential(n) ** 3  # skewed: the cut matters
+        cut = n // 4
+        reference = np.sort(sample)[cut:n - cut].mean()
+        assert stats.iqm(sample) == pytest.approx(reference, rel=1e-12)
+        other = int(n * 0.2)
+        differ += other != cut and not np.isclose(np.sort(sample)[other:n - other].mean(),
+                                                  reference)
+    assert differ > 10  # the reference tells 0.25 from 0.2 on many sizes
