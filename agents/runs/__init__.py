@@ -22,13 +22,14 @@ from agents.runs.evaluate import (
     ActorPolicy,
     EvalProtocol,
     EvalResult,
+    PolicySource,
     RunEvaluation,
     evaluate_policy,
     evaluate_run,
     load_policy,
 )
 from agents.runs.export import ExportResult, export_run
-from agents.runs.lifecycle import RunResult, resume_run, train_run
+from agents.runs.lifecycle import RunFailed, RunResult, resume_run, train_run
 from agents.runs.options import make_run_config, options_from_mapping, read_config_file
 
 __all__ = [
@@ -36,8 +37,10 @@ __all__ = [
     "EvalProtocol",
     "EvalResult",
     "ExportResult",
+    "PolicySource",
     "RunConfig",
     "RunEvaluation",
+    "RunFailed",
     "RunResult",
     "evaluate_policy",
     "evaluate_run",
