@@ -392,57 +392,81 @@ class Run:
         logger.evaluation(a.global_step, scores, best=is_best)
         self.last_eval, self.evaluations = a.global_step, self.evaluations + 1
 
+    def open_books(self, tensorboard: bool) -> None:
+        """Start the logs (progress.csv, eval.csv, TensorBoard: truncated to the checkpoint's
+        step on resume) and the clocks of logging, evaluation and checkpoints."""
+        a = self.agent
+        self.logger = RunLogger(self.dir, tensorboard=tensorboard,
+                                resume_step=a.global_step if self.resumed else None)
+        self._t0 = time.perf_counter()
+        self._last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
+                      "step": a.global_step}
+
+    def close_books(self) -> None:
+        self.logger.close()
+
+    @property
+    def checkpoint_due(self) -> bool:
+        """Whether :meth:`after_iteration` will write a checkpoint now."""
+        return self.agent.global_step - self._last["ckpt"] >= self.run.checkpoint_every
+
+    def after_iteration(self, finished: list[dict[str, float]]) -> int:
+        """The books of one iteration: episode rows and training scalars, the periodic
+        evaluation and the checkpoint when they are due; returns the steps it advanced."""
+        agent, run, last, logger = self.agent, self.run, self._last, self.logger
+        now = time.perf_counter()
+        sps = (agent.global_step - last["step"]) / max(now - last["t"], 1e-9)
+        losses = {k: float(v) for k, v in agent.last_losses.items()}  # read for the log
+        for name, value in losses.items():  # anyway: checking them costs nothing more
+            if not math.isfinite(value):
+                raise Diverged(agent.global_step, f"the {name} loss is {value}")
+        train_stats = {**{f"{k}_loss": v for k, v in losses.items()},
+                       **agent.training_scalars()}
+        for rec in finished:
+            self.returns.append(rec["return"])
+            if "fluctuation" in rec:
+                self.flucts.append(rec["fluctuation"])
+            logger.episode({**rec, **train_stats, **agent.lipschitz_stats(),
+                            "steps_per_s": sps, "time_s": self.elapsed + now - self._t0})
+        if agent.global_step - last["log"] >= run.log_every:
+            logger.scalars(agent.global_step, {**train_stats, **agent.lipschitz_stats(),
+                                               "steps_per_s": sps})
+            last["log"] = agent.global_step
+        advanced = agent.global_step - last["step"]
+        last["step"], last["t"] = agent.global_step, now
+        if run.eval_every > 0 and agent.global_step - self.last_eval >= run.eval_every:
+            self.periodic_evaluation(logger)  # on the clock of the uninterrupted run
+        if self.checkpoint_due:
+            self.checkpoint()
+            last["ckpt"] = agent.global_step
+        return advanced
+
+    def postfix(self) -> dict[str, str]:
+        """The progress bar's mean return (and fluctuation) of the last episodes."""
+        post = {"ret": f"{np.mean(self.returns):.4g}"} if self.returns else {}
+        if self.flucts:
+            post["fluct"] = f"{np.mean(self.flucts):.3g}"
+        return post
+
     def train(self, *, progress: bool, tensorboard: bool) -> int | None:
         """Train to total_steps; returns the signal number if stopped by one."""
         from tqdm.auto import tqdm
 
         a, run = self.agent, self.run
-        total = int(run.total_steps)
-        logger = RunLogger(self.dir, tensorboard=tensorboard,
-                           resume_step=a.global_step if self.resumed else None)
-        self._t0 = time.perf_counter()
+        self.open_books(tensorboard)
         stop = StopFlag()
-        last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
-                "step": a.global_step}
-        bar = tqdm(total=total, initial=a.global_step, unit="step", disable=not progress,
-                   dynamic_ncols=True, desc=f"{run.actor} on {run.env}")
+        bar = tqdm(total=int(run.total_steps), initial=a.global_step, unit="step",
+                   disable=not progress, dynamic_ncols=True, desc=f"{run.actor} on {run.env}")
 
         def callback(agent: Any, finished: list[dict[str, float]]) -> bool:
-            now = time.perf_counter()
-            sps = (agent.global_step - last["step"]) / max(now - last["t"], 1e-9)
-            losses = {k: float(v) for k, v in agent.last_losses.items()}  # read for the log
-            for name, value in losses.items():  # anyway: checking them costs nothing more
-                if not math.isfinite(value):
-                    raise Diverged(agent.global_step, f"the {name} loss is {value}")
-            train_stats = {**{f"{k}_loss": v for k, v in losses.items()},
-                           **agent.training_scalars()}
-            for rec in finished:
-                self.returns.append(rec["return"])
-                if "fluctuation" in rec:
-                    self.flucts.append(rec["fluctuation"])
-                logger.episode({**rec, **train_stats, **agent.lipschitz_stats(),
-                                "steps_per_s": sps, "time_s": self.elapsed + now - self._t0})
-            if agent.global_step - last["log"] >= run.log_every:
-                logger.scalars(agent.global_step, {**train_stats, **agent.lipschitz_stats(),
-                                                   "steps_per_s": sps})
-                last["log"] = agent.global_step
-            bar.update(agent.global_step - last["step"])
-            last["step"], last["t"] = agent.global_step, now
+            bar.update(self.after_iteration(finished))
             if finished:
-                post = {"ret": f"{np.mean(self.returns):.4g}"}
-                if self.flucts:
-                    post["fluct"] = f"{np.mean(self.flucts):.3g}"
-                bar.set_postfix(post, refresh=False)
-            if run.eval_every > 0 and agent.global_step - self.last_eval >= run.eval_every:
-                self.periodic_evaluation(logger)  # on the clock of the uninterrupted run
-            if agent.global_step - last["ckpt"] >= run.checkpoint_every:
-                self.checkpoint()
-                last["ckpt"] = agent.global_step
+                bar.set_postfix(self.postfix(), refresh=False)
             return stop.signum is None
 
         try:
             with stop.installed():
-                a.learn(total, callback)
+                a.learn(int(run.total_steps), callback)
                 self.checkpoint()
         except Aborted as exc:
             self.aborted = True
@@ -451,7 +475,7 @@ class Run:
             raise self.fail(exc) from None
         finally:
             bar.close()
-            logger.close()
+            self.close_books()
         return stop.signum
 
     def final_evaluation(self) -> tuple[EvalResult, Path | None] | None:
