@@ -76,6 +76,42 @@ def _inverse_softplus(y: float) -> float:
     return y + math.log(-math.expm1(-y))
 
 
+def check_input(x: Any, dtype: Any, *, training: bool, name: str = "x") -> Any:
+    """``x`` itself if it is a tensor of ``dtype`` (the network's), with only finite entries
+    when ``training``; TypeError / ValueError naming ``name`` otherwise.
+
+    The input check of every lipsnet network, so that each refuses a NumPy array, an integer
+    tensor or (in training) NaN and inf with the same message. The finiteness check is one
+    reduction (NaN/inf make the sum non-finite; an overflowing sum is re-checked exactly) and
+    is skipped inside ``torch.func`` transforms, where data-dependent checks cannot run.
+    """
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
+    if x.dtype != dtype:
+        raise TypeError(
+            f"{name} has dtype {x.dtype} but the network's parameters are {dtype}; "
+            "convert one of them (x.to(...) or net.to(...))"
+        )
+    if training:
+        try:
+            total = float(x.detach().sum())
+        except RuntimeError:  # inside torch.func.vmap a data-dependent check cannot run
+            total = 0.0
+        if not math.isfinite(total) and not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{name} contains NaN or inf (checked in training mode)")
+    return x
+
+
+def representable_real(value: float, name: str, dtype: Any) -> float:
+    """``value`` (already checked > 0) unless it rounds to 0 or loses precision in ``dtype``
+    (below its smallest normal number): ValueError naming ``name``."""
+    tiny = torch.finfo(dtype).tiny
+    if value < tiny:
+        raise ValueError(f"{name} must be at least {tiny:.3g} (the smallest normal {dtype}; "
+                         f"smaller values round to 0 or lose precision), got {value!r}")
+    return value
+
+
 class LipsNet(nn.Module):
     """LipsNet-L (``local=True``) or LipsNet-G (``local=False``) actor network.
 
@@ -129,8 +165,8 @@ class LipsNet(nn.Module):
         hidden = check.sizes(hidden_sizes, "hidden_sizes")
         k_hidden = check.sizes(k_hidden_sizes, "k_hidden_sizes")
         self.k_init = check.positive_real(k_init, "k_init")
-        self.eps = check.representable_real(check.positive_real(eps, "eps"), "eps",
-                                            torch.get_default_dtype())
+        self.eps = representable_real(check.positive_real(eps, "eps"), "eps",
+                                      torch.get_default_dtype())
         self.penalty = check.nonnegative_real(penalty, "penalty")
         self.norm = check.one_of(norm, "norm", _NORMS)
         self.jacobian_method = check.one_of(jacobian, "jacobian", _JACOBIAN_METHODS)
@@ -199,7 +235,7 @@ class LipsNet(nn.Module):
     def _prepare(self, x: Tensor, f: MLPTensors) -> tuple[Tensor, bool]:
         """Validate x; return it as (B, in) and whether it was unbatched."""
         if not isinstance(x, Tensor):
-            check.input_tensor(x, None, training=False)  # the shared message
+            check_input(x, None, training=False)  # the shared message
         unbatched = x.dim() == 1
         if unbatched:
             x = x.unsqueeze(0)
@@ -212,7 +248,7 @@ class LipsNet(nn.Module):
             raise ValueError(
                 f"x must have {self.in_features} features in its last dim, got {tuple(x.shape)}"
             )
-        check.input_tensor(x, f.weights[0].dtype, training=self.training)
+        check_input(x, f.weights[0].dtype, training=self.training)
         return x, unbatched
 
     def _k(self, x: Tensor) -> Tensor:

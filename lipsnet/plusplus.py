@@ -40,6 +40,7 @@ import torch
 from torch import Tensor, nn
 
 from . import validation as check
+from .network import check_input
 
 __all__ = ["LipsNetPlusPlus"]
 
@@ -130,7 +131,7 @@ class LipsNetPlusPlus(nn.Module):
     def _window(self, x: Tensor) -> Tensor:
         """``x`` as ``(B, history, obs_dim)``, checked as LipsNet checks its input (a float
         tensor of the network's dtype, finite in training)."""
-        check.input_tensor(x, self.filter_kernel.dtype, training=self.training)
+        check_input(x, self.filter_kernel.dtype, training=self.training)
         if x.dim() == 2 and x.shape[1] == self.history * self.obs_dim:
             return x.reshape(x.shape[0], self.history, self.obs_dim)
         if x.dim() == 3 and tuple(x.shape[1:]) == (self.history, self.obs_dim):

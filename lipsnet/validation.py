@@ -34,8 +34,6 @@ from typing import Any
 
 __all__ = [
     "ArgumentTypeError",
-    "input_tensor",
-    "representable_real",
     "nonnegative_int",
     "nonnegative_real",
     "one_of",
@@ -119,42 +117,3 @@ def one_of(value: Any, name: str, choices: Sequence[Any]) -> Any:
         raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
     return value
 
-
-def input_tensor(x: Any, dtype: Any, *, training: bool, name: str = "x") -> Any:
-    """``x`` itself if it is a tensor of ``dtype`` (the network's), with only finite entries
-    when ``training``; TypeError / ValueError naming ``name`` otherwise.
-
-    The input check of every lipsnet network, so that each refuses a NumPy array, an integer
-    tensor or (in training) NaN and inf with the same message. The finiteness check is one
-    reduction (NaN/inf make the sum non-finite; an overflowing sum is re-checked exactly) and
-    is skipped inside ``torch.func`` transforms, where data-dependent checks cannot run.
-    """
-    import torch
-
-    if not isinstance(x, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
-    if x.dtype != dtype:
-        raise TypeError(
-            f"{name} has dtype {x.dtype} but the network's parameters are {dtype}; "
-            "convert one of them (x.to(...) or net.to(...))"
-        )
-    if training:
-        try:
-            total = float(x.detach().sum())
-        except RuntimeError:  # inside torch.func.vmap a data-dependent check cannot run
-            total = 0.0
-        if not math.isfinite(total) and not bool(torch.isfinite(x).all()):
-            raise ValueError(f"{name} contains NaN or inf (checked in training mode)")
-    return x
-
-
-def representable_real(value: float, name: str, dtype: Any) -> float:
-    """``value`` (already checked > 0) unless it rounds to 0 or loses precision in ``dtype``
-    (below its smallest normal number): ValueError naming ``name``."""
-    import torch
-
-    tiny = torch.finfo(dtype).tiny
-    if value < tiny:
-        raise ValueError(f"{name} must be at least {tiny:.3g} (the smallest normal {dtype}; "
-                         f"smaller values round to 0 or lose precision), got {value!r}")
-    return value

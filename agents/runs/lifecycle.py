@@ -71,15 +71,7 @@ from agents.runs.evaluate import (
     noise_label,
 )
 from agents.runs.files import check_output_dir, write_json_safely
-from agents.runs.logger import (
-    CSV_COLUMNS,
-    EVAL_COLUMNS,
-    EVAL_CSV_NAME,
-    PROGRESS_NAME,
-    TB_DIR,
-    RunLogger,
-    rows_until,
-)
+from agents.runs.logger import EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger, check_logs
 
 __all__ = ["RunFailed", "RunResult", "resume_run", "train_run"]
 
@@ -298,7 +290,7 @@ class Run:
                              f"run than {CONFIG_NAME} (differs in {diff})")
         agent.load_state_dict(ckpt["agent"])  # ValueError on any mismatch
         logger_state = dict(ckpt.get("logger") or {})
-        _check_logs(run_dir, agent, logger_state)
+        check_logs(run_dir, agent.global_step, agent.episodes, logger_state)
         if run.total_steps < agent.global_step:
             raise ValueError(f"--total-steps {run.total_steps} is below the checkpoint's "
                              f"step {agent.global_step}")
@@ -499,32 +491,6 @@ class Run:
                    "scoring": describe_scoring(run.env, run.score_all_steps),
                    "results": {noise_label(run.obs_noise): result.to_dict()}}
         return result, write_json_safely(payload, self.dir / EVAL_NAME)
-
-
-def _check_logs(run_dir: Path, agent: Any, logger_state: dict[str, Any]) -> None:
-    """ValueError unless ``progress.csv`` and ``eval.csv`` hold every row up to the checkpoint
-    (one per finished episode; one per periodic evaluation), so that resume continues them
-    exactly instead of silently restarting a deleted or damaged log. A checkpoint written
-    before the evaluation clock was recorded gets it from ``eval.csv``."""
-    step = agent.global_step
-    kept = {}
-    for name, columns in ((PROGRESS_NAME, CSV_COLUMNS), (EVAL_CSV_NAME, EVAL_COLUMNS)):
-        path = run_dir / name
-        text = rows_until(path, step, columns) if path.is_file() else ""
-        kept[name] = [line.split(",", 1)[0] for line in text.splitlines()[1:]]
-    wanted = {PROGRESS_NAME: agent.episodes}
-    if "evaluations" in logger_state:
-        wanted[EVAL_CSV_NAME] = int(logger_state["evaluations"])
-    else:  # an earlier version's checkpoint: the clock from the evaluations logged
-        logger_state["evaluations"] = len(kept[EVAL_CSV_NAME])
-        logger_state["last_eval"] = int(kept[EVAL_CSV_NAME][-1]) if kept[EVAL_CSV_NAME] else 0
-    for name, n in wanted.items():
-        if len(kept[name]) != n:
-            raise ValueError(
-                f"--resume {run_dir}: {name} holds {len(kept[name])} complete rows up to the "
-                f"checkpoint's step {step}, the checkpoint {n} (the file was deleted, "
-                f"replaced or damaged): restore it, or start the run again with --overwrite; "
-                f"resuming would lose its rows silently")
 
 
 def _write_error(exc: BaseException, directory: Path) -> str:

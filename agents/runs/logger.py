@@ -145,3 +145,29 @@ def rows_until(path: Path, step: int, columns: Sequence[str]) -> str:
             continue  # only a step: a torn row padded with empty cells
         writer.writerow([row.get(c, "") for c in columns])
     return out.getvalue()
+
+
+def check_logs(run_dir: Path, step: int, episodes: int, logger_state: dict[str, Any]) -> None:
+    """ValueError unless ``progress.csv`` and ``eval.csv`` hold every row up to the checkpoint's
+    ``step`` (one per finished episode, ``episodes``; one per periodic evaluation, as
+    ``logger_state`` counts them), so that resume continues them exactly instead of silently
+    restarting a deleted or damaged log. A checkpoint written before the evaluation clock was
+    recorded gets it (into ``logger_state``) from ``eval.csv``."""
+    kept = {}
+    for name, columns in ((PROGRESS_NAME, CSV_COLUMNS), (EVAL_CSV_NAME, EVAL_COLUMNS)):
+        path = run_dir / name
+        text = rows_until(path, step, columns) if path.is_file() else ""
+        kept[name] = [line.split(",", 1)[0] for line in text.splitlines()[1:]]
+    wanted = {PROGRESS_NAME: episodes}
+    if "evaluations" in logger_state:
+        wanted[EVAL_CSV_NAME] = int(logger_state["evaluations"])
+    else:  # an earlier version's checkpoint: the clock from the evaluations logged
+        logger_state["evaluations"] = len(kept[EVAL_CSV_NAME])
+        logger_state["last_eval"] = int(kept[EVAL_CSV_NAME][-1]) if kept[EVAL_CSV_NAME] else 0
+    for name, n in wanted.items():
+        if len(kept[name]) != n:
+            raise ValueError(
+                f"--resume {run_dir}: {name} holds {len(kept[name])} complete rows up to the "
+                f"checkpoint's step {step}, the checkpoint {n} (the file was deleted, "
+                f"replaced or damaged): restore it, or start the run again with --overwrite; "
+                f"resuming would lose its rows silently")

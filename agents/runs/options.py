@@ -244,7 +244,7 @@ def flag_of(dest: str) -> str:
 #: config.json keys a table may hold beside the flags (a run's resolved configuration).
 CONFIG_TABLES = ("actor_options", "methods", *ALGORITHMS)
 #: config.json keys that are recorded for information and read back as nothing.
-INFORMATIONAL = ("versions", "training_path", "preset")
+INFORMATIONAL = ("versions", "training_path", "preset", "extensions")
 
 
 def _is_int(v: Any) -> bool:
@@ -325,11 +325,11 @@ def options_from_mapping(table: Mapping[str, Any], where: str = "",
 
     Keys are the flags' names (``random_steps``, ``actor_hidden``, ``method``, ...) or the
     tables of a config.json (``td3`` / ``infadp`` / ``spil``: the algorithm's fields;
-    ``actor_options``; ``methods``: the method records); ``versions``, ``training_path`` and
-    ``preset`` (recorded for information) are ignored. ``None`` means "the default". Raises
-    a ValueError naming ``where`` and the key for an unknown key (with the closest names) or
-    a value of the wrong type. ``reserved(key)`` may return an error for keys the caller sets
-    itself.
+    ``actor_options``; ``methods``: the method records); ``versions``, ``training_path``,
+    ``preset`` and ``extensions`` (recorded for information) are ignored. ``None`` means "the
+    default". Raises a ValueError naming ``where`` and the key for an unknown key (with the
+    closest names) or a value of the wrong type. ``reserved(key)`` may return an error for
+    keys the caller sets itself.
     """
     table_ = option_table()
     algo_names = config_fields()

@@ -9,6 +9,7 @@ protocol), ``sweep.log`` (what the run printed) and ``error.txt`` (a failure's t
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Mapping
@@ -27,7 +28,8 @@ LOCK_FILE = ".sweep.lock"
 POINT_LOCK = ".point.lock"  # held by the one process that trains the point
 
 __all__ = ["EVAL_FILE", "POINT_FILE", "STATUS_FILE", "SWEEP_FILE", "evaluation_matches",
-           "last_step", "point_state", "read_status", "set_status"]
+           "json_object", "last_step", "point_results", "point_state", "read_status",
+           "set_status"]
 
 
 def read_status(run_dir: Path) -> dict[str, Any]:
@@ -84,3 +86,94 @@ def last_step(run_dir: Path) -> int:
         if head.isdigit():
             return int(head)
     return 0
+
+
+# -- which results count ------------------------------------------------------------------
+
+
+#: What every point of a sweep.json has, and its type.
+POINT_KEYS = (("name", str), ("env", str), ("label", str), ("seed", int), ("eval", dict),
+              ("options", dict))
+
+
+def json_object(path: Path) -> dict[str, Any] | str:
+    """The JSON object in ``path``, or why there is none (one line naming the file)."""
+    try:
+        data = json.loads(path.read_text(), parse_constant=_no_constant)
+    except OSError as exc:
+        return f"{path}: cannot be read ({exc.strerror or exc})"
+    except (UnicodeDecodeError, ValueError) as exc:
+        return f"{path}: not valid JSON ({exc})"
+    return data if isinstance(data, dict) else f"{path}: not a JSON object"
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number")
+
+
+def expected_noise_labels(point: dict[str, Any]) -> list[str] | None:
+    """The result labels a point's protocol gives (``"0"``, ``"train (0.1)"``...), or None if
+    they cannot be worked out here (then only their number is checked)."""
+    from agents.runs.evaluate import resolve_eval_noise
+
+    levels = point["eval"].get("obs_noise", ["train"])
+    try:
+        return [resolve_eval_noise(level, point["options"])[0] for level in levels]
+    except (ValueError, TypeError):
+        return None
+
+
+def point_results(run_dir: Path, point: dict[str, Any]) -> dict[str, Any] | str:
+    """The point's ``sweep_eval.json`` if it counts, else why it does not.
+
+    It counts when ``status.json`` says ``done``, and ``sweep_eval.json`` names this point,
+    has its config hash (when the sweep records one), was made with the sweep's protocol
+    from a finished run, and holds a finite return and fluctuation for every noise level of
+    the protocol and nothing else.
+    """
+    name = point["name"]
+    status_path, eval_path = run_dir / STATUS_FILE, run_dir / EVAL_FILE
+    status = json_object(status_path) if status_path.exists() else {}
+    if isinstance(status, str):
+        return f"malformed: {status}"
+    state = status.get("state", "not run")
+    if state != "done":
+        error = status.get("error")
+        return f"{state}: {error}" if error else str(state)
+    result = json_object(eval_path)
+    if isinstance(result, str):
+        return f"malformed: {result}"
+    if result.get("point", name) != name:
+        return f"mismatch: {eval_path} holds the results of point {result.get('point')!r}"
+    want = point.get("config_hash")
+    if want is not None and result.get("config_hash") != want:
+        return (f"mismatch: {eval_path} holds results of config hash "
+                f"{result.get('config_hash')!r}, the point's is {want!r}")
+    if result.get("protocol") != point["eval"]:
+        return "mismatch: evaluated with another protocol (rerun the sweep)"
+    step, total = result.get("step"), point["options"].get("total_steps",
+                                                            result.get("total_steps"))
+    if result.get("finished") is False or (
+            isinstance(step, int) and isinstance(total, int) and step < total):
+        return f"unfinished: {eval_path} scores the policy of step {step} of {total}"
+    results = result.get("results")
+    if not isinstance(results, dict) or not results:
+        return f"malformed: {eval_path} has no results"
+    labels = expected_noise_labels(point)
+    levels = len(point["eval"].get("obs_noise", ["train"]))
+    if (labels is not None and sorted(results) != sorted(labels)) or len(results) != levels:
+        return (f"malformed: {eval_path} has noise levels {sorted(results)}, the protocol "
+                f"{labels if labels is not None else levels}")
+    episodes = result.get("episodes")
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        return f"malformed: {eval_path} does not say how many episodes it scored"
+    for noise, r in results.items():
+        if not isinstance(r, dict):
+            return f"malformed: {eval_path} results[{noise!r}] is not a table"
+        for metric in ("return", "fluctuation"):
+            value = r.get(f"{metric}_mean")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                return (f"malformed: {eval_path} results[{noise!r}] has no finite "
+                        f"{metric}_mean ({value!r})")
+    return result
