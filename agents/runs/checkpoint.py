@@ -84,15 +84,24 @@ class UnsafeFileError(ValueError):
 # -- atomic files ---------------------------------------------------------------------------------
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> None:
-    """Call ``write(file)`` on a temp file beside ``path``, fsync it, then rename over ``path``."""
-    _atomic_replace(Path(path), write, None)
+def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None], *,
+                 temp: str | os.PathLike[str] | None = None) -> None:
+    """Call ``write(file)`` on a temp file beside ``path``, fsync it, then rename over ``path``.
+
+    ``temp``: a fixed name for the temp file instead of a fresh random one, so that a writer
+    killed mid-way leaves that one file, which the next write of the same target replaces.
+    """
+    _atomic_replace(Path(path), write, None, None if temp is None else Path(temp))
 
 
 def _atomic_replace(path: Path, write: Callable[[IO[bytes]], None],
-                    finish: Callable[[Path], None] | None) -> None:
+                    finish: Callable[[Path], None] | None, temp: Path | None = None) -> None:
     """atomic_write, with ``finish(temp_path)`` run on the complete temp file before the rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    if temp is None:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    else:
+        tmp = str(temp)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)

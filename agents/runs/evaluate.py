@@ -21,6 +21,8 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import re
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +34,7 @@ import torch
 from torch import nn
 
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
-from agents.methods.registry import build_methods, parse_methods
+from agents.methods.registry import build_methods, parse_methods, trained_network
 from agents.networks.actors import build_actor
 from agents.runs.checkpoint import CONFIG_NAME, POLICY_FORMAT, POLICY_NAME, load_file, read_json
 from agents.runs.config import DEFAULT_EVAL_SEED, config_hash, recorded_identity
@@ -41,7 +43,8 @@ from smoothgym.noise import NoiseLike, NoiseSpec
 
 __all__ = ["ActorPolicy", "Controller", "EvalProtocol", "EvalResult", "PolicySource",
            "RunEvaluation", "Step",
-           "evaluate_policy", "evaluate_run", "format_table", "load_policy", "noise_label"]
+           "constant_action_note", "evaluate_policy", "evaluate_run", "format_table",
+           "load_policy", "noise_label", "video_recorder"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -128,6 +131,7 @@ def evaluate_policy(
     reset_options: Mapping[str, Any] | None = None, lockstep: bool = False,
     on_step: Callable[[Step], None] | None = None,
     on_episode: Callable[[EvalResult], None] | None = None,
+    wrap: Callable[[gym.Env], gym.Env] | None = None,
 ) -> EvalResult:
     """Roll ``policy`` (a controller, or ``policy(obs) -> action`` in the env's units) for
     ``episodes`` episodes; returns their scores.
@@ -140,14 +144,20 @@ def evaluate_policy(
     episode that ended keeps its last observation and info; its actions are not sent): one
     batched forward pass or solve per step. ``on_step(Step)`` sees every reset and step (for
     figures); ``on_episode(result)`` runs after each finished episode (sequential mode).
+    ``wrap(env)`` wraps each env before the methods do (inside their wrappers, so it sees the
+    env's own observations and the executed actions): gymnasium's ``RecordVideo`` with
+    ``make_kwargs={"render_mode": "rgb_array"}``, or a recorder.
     """
     episodes = validation.positive_int(episodes, "episodes")
     seed = validation.nonnegative_int(seed, "seed")
     controller = as_controller(policy)
     n_envs = episodes if lockstep else 1
-    envs = [apply_methods(make_env(env_id, obs_noise, make_kwargs=make_kwargs,
-                                   score_all_steps=score_all_steps), methods, training=False)
-            for _ in range(n_envs)]
+    envs = []
+    for _ in range(n_envs):
+        env = make_env(env_id, obs_noise, make_kwargs=make_kwargs,
+                       score_all_steps=score_all_steps)
+        envs.append(apply_methods(env if wrap is None else wrap(env), methods,
+                                  training=False))
     result = EvalResult()
     options = None if reset_options is None else dict(reset_options)
     try:
@@ -365,6 +375,13 @@ def _check_run_identity(run_dir: Path, run: Mapping[str, Any], data: Mapping[str
     return mine
 
 
+def run_network(run: Mapping[str, Any]) -> str:
+    """The actor network a recorded run (its config.json) trained: its ``network``, or for a
+    run recorded before that field, the one its actor and methods built."""
+    return run.get("network") or trained_network(run["actor"], run.get("methods") or (),
+                                                 strict=False)
+
+
 def noise_label(obs_noise: NoiseLike) -> str:
     """A JSON key / table label for a noise level (:attr:`smoothgym.noise.NoiseSpec.label`)."""
     return NoiseSpec(obs_noise).label
@@ -506,38 +523,90 @@ class RunEvaluation:
     title: str
 
 
-def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None) -> RunEvaluation:
+def video_recorder(folder: str | Path, prefix: str) -> Callable[[gym.Env], gym.Env]:
+    """An :func:`evaluate_policy` ``wrap`` that records every episode with Gymnasium's
+    ``RecordVideo`` into ``folder`` (``PREFIX-episode-I.mp4``; the env must be made with
+    ``render_mode="rgb_array"``; headless MuJoCo needs ``MUJOCO_GL=egl``)."""
+    from gymnasium.wrappers import RecordVideo
+
+    def wrap(env: gym.Env) -> gym.Env:
+        with warnings.catch_warnings():  # one folder holds the videos of every noise level
+            warnings.filterwarnings("ignore", message=".*Overwriting existing videos")
+            return RecordVideo(env, str(folder), episode_trigger=lambda i: True,
+                               name_prefix=prefix, disable_logger=True)
+
+    return wrap
+
+
+def check_video_folder(folder: str | Path) -> None:
+    """ValueError unless videos can be written to ``folder`` (moviepy installed, a writable
+    directory), before any episode."""
+    import importlib.util
+
+    from agents.runs.files import check_output_dir
+
+    if importlib.util.find_spec("moviepy") is None:
+        raise ValueError("--record-video needs moviepy: pip install \"smoothgym[video]\"")
+    check_output_dir(folder, "--record-video")
+
+
+def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None, *,
+                 record_video: str | Path | None = None) -> RunEvaluation:
     """Score the trained run in ``run_dir`` under ``protocol`` (default: 10 episodes at the
     training noise); checks everything before the first episode.
 
     The title and the payload say which step the policy comes from (``step``,
     ``total_steps``, ``finished``: a run stopped at step 450 of 600 is "unfinished") and the
-    run's ``config_hash``.
+    run's ``config_hash``. ``record_video``: a folder for a video of every episode (rgb_array
+    rendering, Gymnasium's ``RecordVideo``), ``<env>-noise-<level>-episode-<i>.mp4``; the
+    scores are the same as without it (``payload["videos"]`` lists the files).
     """
     protocol = EvalProtocol() if protocol is None else protocol
     policy, run = load_policy(run_dir, protocol.imports)
     levels = [resolve_eval_noise(level, run) for level in protocol.obs_noise]
     env_kwargs = run_env_kwargs(run) if protocol.env_kwargs is None else protocol.env_kwargs
     check_env_kwargs(run["env"], env_kwargs)
-    rows = [(label, evaluate_policy(policy, run["env"], episodes=protocol.episodes,
-                                    obs_noise=level, seed=protocol.seed,
-                                    make_kwargs=env_kwargs, methods=policy.methods,
-                                    score_all_steps=protocol.score_all_steps))
-            for label, level in levels]
+    make_kwargs, slug = env_kwargs, run["env"].split("/")[-1]
+    if record_video is not None:
+        check_video_folder(record_video)
+        make_kwargs = {**env_kwargs, "render_mode": "rgb_array"}
+        check_env_kwargs(run["env"], make_kwargs, "--record-video (render_mode='rgb_array')")
+    rows = []
+    for label, level in levels:
+        name = re.sub(r"[^A-Za-z0-9.]+", "-", f"{slug}-noise-{label}").strip("-")
+        wrap = None if record_video is None else video_recorder(record_video, name)
+        rows.append((label, evaluate_policy(
+            policy, run["env"], episodes=protocol.episodes, obs_noise=level,
+            seed=protocol.seed, make_kwargs=make_kwargs, methods=policy.methods,
+            score_all_steps=protocol.score_all_steps, wrap=wrap)))
     scoring = describe_scoring(run["env"], protocol.score_all_steps)
     source: PolicySource | None = getattr(policy, "source", None)
     methods = ", ".join(m["name"] for m in run.get("methods", [])) or "none"
-    title = (f"{run['env']}  actor={run['actor']}  methods={methods}  {protocol.episodes} "
+    network = run_network(run)
+    actor = run["actor"] if network == run["actor"] else f"{run['actor']} (network {network})"
+    title = (f"{run['env']}  actor={actor}  methods={methods}  {protocol.episodes} "
              f"episodes  seeds {protocol.seed}..{protocol.seed + protocol.episodes - 1}"
              + (f"  env kwargs {json.dumps(env_kwargs)}" if env_kwargs else "")
              + f"\n{source.describe() + '; ' if source else ''}{scoring}")
     payload = {"run_dir": str(run_dir), "env": run["env"], "actor": run["actor"],
-               "methods": run.get("methods", []), "episodes": protocol.episodes,
+               "network": network, "methods": run.get("methods", []), "episodes": protocol.episodes,
                "seed": protocol.seed, "env_kwargs": env_kwargs or {}, "scoring": scoring,
                "score_all_steps": protocol.score_all_steps,
                **(source.to_dict() if source else {}),
                "results": {label: r.to_dict() for label, r in rows}}
+    if record_video is not None:
+        payload["videos"] = sorted(str(p) for p in Path(record_video).glob(f"{slug}-*.mp4"))
     return RunEvaluation(rows, payload, title)
+
+
+def constant_action_note(results: Sequence[EvalResult]) -> str | None:
+    """A warning when every episode's actions were one constant action (fluctuation 0 in
+    every episode, e.g. a policy saturated at an action bound), else None."""
+    flucts = [f for r in results for f in r.fluctuations]
+    if not flucts or any(f != 0.0 for f in flucts):
+        return None
+    return ("note: every evaluation episode sent one constant action (fluctuation 0): the "
+            "policy saturates (at an action bound): train longer")
 
 
 def format_table(rows: Sequence[tuple[str, EvalResult]], title: str = "") -> str:

@@ -22,6 +22,7 @@ import contextlib
 import errno
 import math
 import re
+import secrets
 import shutil
 import signal
 import sys
@@ -71,7 +72,15 @@ from agents.runs.evaluate import (
     noise_label,
 )
 from agents.runs.files import check_output_dir, write_json_safely
-from agents.runs.logger import EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger, check_logs
+from agents.runs.logger import (
+    EVAL_CSV_NAME,
+    PROGRESS_NAME,
+    TB_DIR,
+    WANDB_DIR,
+    RunLogger,
+    check_logs,
+    check_track,
+)
 
 __all__ = ["RunFailed", "RunResult", "resume_run", "train_run"]
 
@@ -79,13 +88,14 @@ EVAL_NAME = "evaluation.json"
 BEST_DIR = "best"  # the best periodic evaluation's actor: OUT/best/policy.pt
 FAILED_NAME = "failed.json"  # a run that diverged: the step, the error, its last checkpoint
 RUN_FILES = (CONFIG_NAME, CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, POLICY_NAME, PROGRESS_NAME,
-             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR, FAILED_NAME)
+             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR, WANDB_DIR, FAILED_NAME)
 
 
 class RunFailed(RuntimeError):
     """Training could not go on: it diverged (the run is marked failed in ``failed.json``) or
     a checkpoint could not be written (a full disk). The message is one line saying where
     and which checkpoint is kept; the command line prints it and exits 1."""
+
 
 Echo = Callable[[str], None]
 
@@ -222,6 +232,8 @@ class Run:
         #: the evaluation clock: the step of the last periodic evaluation and their number
         self.last_eval = int(state.get("last_eval", agent.global_step))
         self.evaluations = int(state.get("evaluations", 0))
+        # the wandb run id (--track wandb), kept so that a resumed run continues the same one
+        self.track_id: str | None = state.get("track_id")
         self._t0 = time.perf_counter()
 
     @classmethod
@@ -384,12 +396,16 @@ class Run:
         logger.evaluation(a.global_step, scores, best=is_best)
         self.last_eval, self.evaluations = a.global_step, self.evaluations + 1
 
-    def open_books(self, tensorboard: bool) -> None:
-        """Start the logs (progress.csv, eval.csv, TensorBoard: truncated to the checkpoint's
-        step on resume) and the clocks of logging, evaluation and checkpoints."""
+    def open_books(self, tensorboard: bool, track: str | None = None) -> None:
+        """Start the logs (progress.csv, eval.csv, TensorBoard, the tracker: truncated to the
+        checkpoint's step on resume) and the clocks of logging, evaluation and checkpoints."""
         a = self.agent
+        if track is not None and self.track_id is None:
+            self.track_id = secrets.token_hex(8)
         self.logger = RunLogger(self.dir, tensorboard=tensorboard,
-                                resume_step=a.global_step if self.resumed else None)
+                                resume_step=a.global_step if self.resumed else None,
+                                track=track, config=self.run.to_dict(),
+                                track_id=self.track_id or "")
         self._t0 = time.perf_counter()
         self._last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
                       "step": a.global_step}
@@ -440,15 +456,16 @@ class Run:
             post["fluct"] = f"{np.mean(self.flucts):.3g}"
         return post
 
-    def train(self, *, progress: bool, tensorboard: bool) -> int | None:
+    def train(self, *, progress: bool, tensorboard: bool, track: str | None = None
+              ) -> int | None:
         """Train to total_steps; returns the signal number if stopped by one."""
         from tqdm.auto import tqdm
 
         a, run = self.agent, self.run
-        self.open_books(tensorboard)
+        self.open_books(tensorboard, track)
         stop = StopFlag()
         bar = tqdm(total=int(run.total_steps), initial=a.global_step, unit="step",
-                   disable=not progress, dynamic_ncols=True, desc=f"{run.actor} on {run.env}")
+                   disable=not progress, dynamic_ncols=True, desc=f"{run.network} on {run.env}")
 
         def callback(agent: Any, finished: list[dict[str, float]]) -> bool:
             bar.update(self.after_iteration(finished))
@@ -482,7 +499,7 @@ class Run:
                                  obs_noise=run.obs_noise, seed=int(run.eval_seed),
                                  methods=policy.methods, score_all_steps=run.score_all_steps,
                                  make_kwargs=run.evaluation_env_kwargs)
-        payload = {"env": run.env, "actor": run.actor,
+        payload = {"env": run.env, "actor": run.actor, "network": run.network,
                    "methods": [m.record() for m in run.methods],
                    "env_kwargs": run.evaluation_env_kwargs,
                    "step": self.agent.global_step, "config_hash": config_hash(run),
@@ -509,11 +526,11 @@ def _write_error(exc: BaseException, directory: Path) -> str:
 
 
 def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | None,
-            echo: Echo | None) -> RunResult:
+            echo: Echo | None, track: str | None) -> RunResult:
     if threads is not None:
         torch.set_num_threads(int(threads))
     t0 = time.perf_counter()
-    signum = run_obj.train(progress=progress, tensorboard=tensorboard)
+    signum = run_obj.train(progress=progress, tensorboard=tensorboard, track=track)
     run, step = run_obj.run, run_obj.agent.global_step
     minutes = (time.perf_counter() - t0) / 60
     result = RunResult(run_obj.dir, run, step, signum, minutes=minutes,
@@ -521,7 +538,7 @@ def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | N
     if signum is not None:
         return result
     if echo is not None:
-        echo(f"\ntrained {run.actor} on {run.env} for {step} steps in {minutes:.1f} min; "
+        echo(f"\ntrained {run.network} on {run.env} for {step} steps in {minutes:.1f} min; "
              f"run directory: {run_obj.dir}")
     evaluated = run_obj.final_evaluation()
     if evaluated is not None:
@@ -531,24 +548,27 @@ def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | N
 
 def train_run(config: RunConfig, out: str | Path | None = None, *, overwrite: bool = False,
               progress: bool = True, tensorboard: bool = True, threads: int | None = None,
-              echo: Echo | None = None) -> RunResult:
+              echo: Echo | None = None, track: str | None = None) -> RunResult:
     """Train a new run of ``config`` in ``out`` (default ``runs/<env>__<actor>__s<seed>__
     <time>``), then evaluate it (``config.eval_episodes`` episodes at the training noise).
 
     Everything is checked before anything is written (ValueError naming the option).
     ``overwrite`` replaces the run files already in ``out``; ``threads`` sets torch's CPU
-    threads; ``echo`` receives the one-line summary printed by the command line.
+    threads; ``echo`` receives the one-line summary printed by the command line; ``track``
+    (``"wandb"``) also sends the run's config and the TensorBoard scalars to that tracker
+    (:class:`agents.runs.logger.WandbTracker`).
     """
     if threads is not None and int(threads) < 1:
         raise ValueError(f"--threads must be >= 1, got {threads}")
+    check_track(track)
     run_obj = Run.start(config, out, overwrite=overwrite)
     return _finish(run_obj, progress=progress, tensorboard=tensorboard, threads=threads,
-                   echo=echo)
+                   echo=echo, track=track)
 
 
 def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
                progress: bool = True, tensorboard: bool = True, threads: int | None = None,
-               echo: Echo | None = None) -> RunResult:
+               echo: Echo | None = None, track: str | None = None) -> RunResult:
     """Continue the run in ``out`` from its last checkpoint (exactly: the same result as an
     uninterrupted run), from step 0 if it stopped before its first one.
 
@@ -562,6 +582,7 @@ def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
     """
     if threads is not None and int(threads) < 1:
         raise ValueError(f"--threads must be >= 1, got {threads}")
+    check_track(track)
     run_obj = Run.resume(out, overrides)
     return _finish(run_obj, progress=progress, tensorboard=tensorboard, threads=threads,
-                   echo=echo)
+                   echo=echo, track=track)
