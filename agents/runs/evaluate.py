@@ -36,8 +36,9 @@ from torch import nn
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
 from agents.methods.registry import build_methods, parse_methods, trained_network
 from agents.networks.actors import build_actor
-from agents.runs.checkpoint import CONFIG_NAME, POLICY_FORMAT, POLICY_NAME, load_file, read_json
-from agents.runs.config import DEFAULT_EVAL_SEED, config_hash, recorded_identity
+from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
+from agents.runs.config import DEFAULT_EVAL_SEED
+from agents.runs.provenance import PolicySource, policy_source
 from smoothgym import validation
 from smoothgym.noise import NoiseLike, NoiseSpec
 
@@ -237,37 +238,6 @@ def _lockstep(controller: Controller, envs: list[gym.Env], seed: int,
     result.lengths += lengths.tolist()
 
 
-@dataclass(frozen=True)
-class PolicySource:
-    """Which run and which moment of it a loaded policy is: the file, the env step it was saved
-    at, the run's ``total_steps`` then, and the run's :func:`~agents.runs.config.config_hash`.
-    ``step`` and ``total_steps`` are None for a file written before they were recorded."""
-
-    path: Path
-    config_hash: str
-    step: int | None = None
-    total_steps: int | None = None
-
-    @property
-    def finished(self) -> bool | None:
-        """Whether the policy is the end of its training (None when the file does not say)."""
-        if self.step is None or self.total_steps is None:
-            return None
-        return self.step >= self.total_steps
-
-    def describe(self) -> str:
-        """``policy from step 450 of 600 (unfinished)``, as the tables and exports say it."""
-        if self.step is None:
-            return "policy from an unrecorded step"
-        of = f" of {self.total_steps}" if self.total_steps is not None else ""
-        return f"policy from step {self.step}{of}" + (
-            " (unfinished)" if self.finished is False else "")
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"config_hash": self.config_hash, "step": self.step,
-                "total_steps": self.total_steps, "finished": self.finished}
-
-
 class ActorPolicy:
     """A normalised-action actor as an env-unit policy: ``low + (a + 1) / 2 * (high - low)``.
 
@@ -339,40 +309,13 @@ def load_policy(
         raise ValueError(f"{run_dir}: {exc}{hint if 'unknown' in str(exc) else ''}") from None
     except KeyError as exc:
         raise ValueError(f"{path}: its run configuration lacks {exc}") from None
-    source = PolicySource(path, _check_run_identity(run_dir, run, data),
-                          _optional_int(data.get("step")),
-                          _optional_int(data.get("total_steps", run.get("total_steps"))))
+    source = policy_source(run_dir, run, data)
     try:
         actor.load_state_dict(data["actor"])
     except (RuntimeError, KeyError) as exc:
         raise ValueError(f"{path} does not match its run config ({exc})") from None
     return ActorPolicy(actor, np.asarray(data["action_low"]), np.asarray(data["action_high"]),
                        methods, source), run
-
-
-def _optional_int(value: Any) -> int | None:
-    return None if value is None or isinstance(value, bool) else int(value)
-
-
-def _check_run_identity(run_dir: Path, run: Mapping[str, Any], data: Mapping[str, Any]) -> str:
-    """The policy's config hash; ValueError unless it is the one of the directory's run."""
-    path = run_dir / POLICY_NAME
-    mine = config_hash(run)
-    recorded = data.get("config_hash")
-    if recorded is not None and recorded != mine:
-        raise ValueError(f"{path} is inconsistent: it records config hash {recorded} for a "
-                         f"run whose hash is {mine}")
-    config_path = run_dir / CONFIG_NAME
-    if config_path.is_file():
-        saved = read_json(config_path, f"run directory {run_dir}")
-        theirs = config_hash(saved)
-        if theirs != mine:
-            a, b = recorded_identity(run), recorded_identity(saved)
-            keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            raise ValueError(f"{path} belongs to another run than {config_path} (config hash "
-                             f"{mine}, the directory's {theirs}; they differ in {keys}): "
-                             f"refusing to evaluate it as this run")
-    return mine
 
 
 def run_network(run: Mapping[str, Any]) -> str:
