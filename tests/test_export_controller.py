@@ -41,7 +41,7 @@ pytestmark = pytest.mark.xdist_group("export-controller")
 
 
 def _run(root: Path, name: str, **options) -> Path:
-    config = make_run_config({"env": ENV, "total_steps": 0, "eval_episodes": 0,
+    config = make_run_config({"env": ENV, "total_steps": 1, "eval_episodes": 0,
                               "critic_hidden": [8], "obs_noise": 0.1, **options})
     train_run(config, root / name, progress=False, tensorboard=False)
     return root / name

@@ -20,7 +20,7 @@ from agents.utils import tomllib
 
 DI = "SmoothGym/DoubleIntegrator-v0"
 REACHER = "SmoothGym/ReacherEasy-v0"
-QUIET = ["--total-steps", "0", "--eval-episodes", "0", "--no-progress", "--no-tensorboard"]
+QUIET = ["--total-steps", "1", "--eval-episodes", "0", "--no-progress", "--no-tensorboard"]
 
 
 def test_the_shipped_files_are_the_algorithms_and_every_table_is_valid() -> None:
@@ -83,13 +83,13 @@ def test_a_file_of_ones_own_under_config_files_and_flags(tmp_path: Path) -> None
     out = tmp_path / "run"
     assert train_main(["--env", DI, "--actor", "lipsnet-l", "--hyperparams", str(mine),
                        "--config", str(config), "--k-init", "4", "--out", str(out),
-                       "--critic-hidden", "8", "--total-steps", "0", "--eval-episodes", "0",
+                       "--critic-hidden", "8", "--total-steps", "1", "--eval-episodes", "0",
                        "--no-progress", "--no-tensorboard"]) == 0
     run = json.loads((out / "config.json").read_text())
     assert run["td3"]["batch_size"] == 48            # the --config file over the table
     assert run["actor_options"]["k_init"] == 4.0     # the flag over the table
     assert run["actor_options"]["hidden_sizes"] == [16, 16]  # the table over the defaults
-    assert run["obs_noise"] == "paper" and run["total_steps"] == 0
+    assert run["obs_noise"] == "paper" and run["total_steps"] == 1
     assert run["td3"]["random_steps"] == 25_000      # the shipped table is not used
     assert run["preset"] == f"{mine} [{DI}]: tuned here"
 

@@ -111,7 +111,8 @@ def _sweep(root: Path) -> Path:
                        "seed": int(run.name[1:]), "eval": protocol})
         result = {"0": {"return_mean": -1.0 - i, "fluctuation_mean": 0.1 * i}}
         (root / name / "sweep_eval.json").write_text(json.dumps(
-            {"episodes": 2, "protocol": protocol, "results": result}))
+            {"episodes": 2, "protocol": protocol, "results": result, "point": name}))
+        (root / name / "status.json").write_text(json.dumps({"state": "done"}))
     (root / "sweep.json").write_text(json.dumps({"name": "hand", "baseline": "mlp",
                                                  "points": points}))
     return root

@@ -66,7 +66,7 @@ def test_two_choices_of_the_network_are_refused(actor: str, methods: list[str],
 
 
 def test_the_network_trained_is_recorded_everywhere(tmp_path: Path) -> None:
-    config = make_run_config({"env": ENV, "total_steps": 0, "eval_episodes": 1,
+    config = make_run_config({"env": ENV, "total_steps": 1, "eval_episodes": 1,
                               "critic_hidden": [8], "method": ["lipsnet++:history=3"]})
     assert (config.actor, config.network) == ("mlp", "lipsnet++")
     result = train_run(config, tmp_path / "run", progress=False, tensorboard=False)
@@ -93,7 +93,7 @@ def test_an_evaluation_of_one_constant_action_says_the_policy_saturates(
     from agents.evaluate import main as evaluate_main
     from agents.runs.checkpoint import POLICY_FORMAT, atomic_torch_save, load_file
 
-    run = train_run(make_run_config({"env": ENV, "total_steps": 0, "eval_episodes": 0,
+    run = train_run(make_run_config({"env": ENV, "total_steps": 1, "eval_episodes": 0,
                                      "critic_hidden": [8], "actor_hidden": [8]}),
                     tmp_path / "run", progress=False, tensorboard=False).run_dir
     assert evaluate_main([str(run), "--episodes", "2"]) == 0

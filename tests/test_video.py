@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(not HAVE_MOVIEPY, reason="needs moviepy (the 'vi
 
 
 def _run(root: Path, env: str) -> Path:
-    config = make_run_config({"env": env, "total_steps": 0, "eval_episodes": 0,
+    config = make_run_config({"env": env, "total_steps": 1, "eval_episodes": 0,
                               "critic_hidden": [8], "actor_hidden": [8]})
     return train_run(config, root / "run", progress=False, tensorboard=False).run_dir
 

@@ -336,7 +336,8 @@ class Run:
         logger_state = {"elapsed": self.elapsed + time.perf_counter() - self._t0,
                         "returns": list(self.returns), "flucts": list(self.flucts),
                         "best": self.best, "last_eval": self.last_eval,
-                        "evaluations": self.evaluations}
+                        "evaluations": self.evaluations,
+                        **({"track_id": self.track_id} if self.track_id else {})}
         step = self.agent.global_step
         try:
             save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(),

@@ -92,8 +92,7 @@ def last_step(run_dir: Path) -> int:
 
 
 #: What every point of a sweep.json has, and its type.
-POINT_KEYS = (("name", str), ("env", str), ("label", str), ("seed", int), ("eval", dict),
-              ("options", dict))
+POINT_KEYS = (("name", str), ("env", str), ("label", str), ("seed", int), ("eval", dict))
 
 
 def json_object(path: Path) -> dict[str, Any] | str:
@@ -118,9 +117,14 @@ def expected_noise_labels(point: dict[str, Any]) -> list[str] | None:
 
     levels = point["eval"].get("obs_noise", ["train"])
     try:
-        return [resolve_eval_noise(level, point["options"])[0] for level in levels]
+        return [resolve_eval_noise(level, _options(point))[0] for level in levels]
     except (ValueError, TypeError):
         return None
+
+
+def _options(point: Mapping[str, Any]) -> dict[str, Any]:
+    options = point.get("options")
+    return options if isinstance(options, dict) else {}
 
 
 def point_results(run_dir: Path, point: dict[str, Any]) -> dict[str, Any] | str:
@@ -151,8 +155,8 @@ def point_results(run_dir: Path, point: dict[str, Any]) -> dict[str, Any] | str:
                 f"{result.get('config_hash')!r}, the point's is {want!r}")
     if result.get("protocol") != point["eval"]:
         return "mismatch: evaluated with another protocol (rerun the sweep)"
-    step, total = result.get("step"), point["options"].get("total_steps",
-                                                            result.get("total_steps"))
+    step = result.get("step")
+    total = _options(point).get("total_steps", result.get("total_steps"))
     if result.get("finished") is False or (
             isinstance(step, int) and isinstance(total, int) and step < total):
         return f"unfinished: {eval_path} scores the policy of step {step} of {total}"
