@@ -35,7 +35,7 @@ from agents.networks.actors import actor_names
 from agents.runs.config import ALGO_KEYS
 from agents.runs.evaluate import constant_action_note, format_table, noise_label
 from agents.runs.hyperparams import read_tables
-from agents.runs.lifecycle import resume_run, train_run
+from agents.runs.lifecycle import RunFailed, resume_run, train_run
 from agents.runs.options import (
     add_run_arguments,
     canonical_cli_options,
@@ -145,9 +145,17 @@ def list_hyperparams(algo: str = "td3", spec: str | Path | None = None,
 def _print_result(result: Any) -> int:
     run = result.config
     if result.stopped_by is not None:
-        print(f"\ninterrupted by {signal.Signals(result.stopped_by).name} at step "
-              f"{result.step}: checkpoint saved; continue with  python -m agents.train "
-              f"--resume {result.run_dir}", file=sys.stderr)
+        name = signal.Signals(result.stopped_by).name
+        if result.aborted:
+            kept = ("no checkpoint was written yet" if result.checkpoint_step is None else
+                    f"the last checkpoint (step {result.checkpoint_step}) is kept")
+            print(f"\naborted by a second {name} at step {result.step}, before its "
+                  f"checkpoint: {kept}; continue with  python -m agents.train --resume "
+                  f"{result.run_dir}", file=sys.stderr)
+        else:
+            print(f"\ninterrupted by {name} at step {result.step}: checkpoint saved; "
+                  f"continue with  python -m agents.train --resume {result.run_dir}",
+                  file=sys.stderr)
         return 128 + result.stopped_by
     if result.evaluation is not None:
         ev = result.evaluation
@@ -197,6 +205,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         given = _options(given)
         if "resume" in given:
             outs = given.pop("resume")
+            if given.pop("overwrite", False):
+                raise ValueError(f"--resume {' '.join(map(str, outs))} continues the runs there "
+                                 f"and --overwrite replaces them: give one of them")
             if "out" in given and (len(outs) > 1 or
                                    Path(given["out"]).resolve() != Path(outs[0]).resolve()):
                 raise ValueError("--resume OUT continues the run in OUT; do not also give "
@@ -214,6 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except KeyError as exc:  # a run configuration without a required entry
         parser.exit(2, f"{parser.prog}: error: the run configuration lacks {exc}\n")
+    except RunFailed as exc:  # diverged, or a checkpoint could not be written
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 1
     codes = []
     for r in results:
         if len(results) > 1:

@@ -68,6 +68,15 @@ _C = TypeVar("_C", bound="OffPolicyConfig")
 _A = TypeVar("_A", bound="OffPolicyAgent")
 
 
+class Diverged(ArithmeticError):
+    """Training produced a non-finite loss, action or weight at ``step``: what follows would
+    learn nothing, so the run stops (``what`` names the quantity and its value)."""
+
+    def __init__(self, step: int, what: str) -> None:
+        super().__init__(f"training diverged at step {step}: {what}")
+        self.step, self.what = step, what
+
+
 def pickle_env(env: gym.Env) -> bytes | None:
     """The env with its full state (cloudpickle: Gymnasium's wrappers hold lambdas), or None.
 
@@ -297,6 +306,8 @@ class OffPolicyAgent(DeterministicActing):
         if self.global_step < self.config.random_steps:
             return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         assert action is not None
+        if not np.isfinite(action).all():  # one check of act_dim numbers per step
+            raise Diverged(self.global_step, f"the actor's action is {np.asarray(action).tolist()}")
         if self.config.exploration_noise > 0:
             action = action + self._exploration_noise()
         return np.clip(action, -1.0, 1.0, dtype=np.float32)
@@ -365,6 +376,42 @@ class OffPolicyAgent(DeterministicActing):
             if callback is not None and callback(self, finished) is False:
                 break
         return self
+
+    def extension_changes(self, old_total: int, new_total: int) -> list[str]:
+        """What continuing this agent, trained toward ``old_total`` steps and now at
+        ``global_step``, to ``new_total`` changes against training ``new_total`` in one go
+        (empty: the extension is exact).
+
+        Two things can differ. The iteration that reached ``old_total`` was cut short when
+        ``train_freq`` does not divide it (fewer env steps, and its updates after them); and a
+        ``"linear"`` learning-rate schedule decayed toward ``old_total``, its horizon then.
+        """
+        cfg, step = self.config, self.global_step
+        changes = []
+        cut = step % cfg.train_freq
+        if cut and step >= old_total:
+            changes.append(f"the iteration that ended at step {step} was cut to {cut} env "
+                           f"steps (train_freq {cfg.train_freq}) and "
+                           f"{self._gradient_steps(cut)} update(s) at the old total")
+        if getattr(cfg, "lr_schedule", "constant") != "constant" and step > 0:
+            changes.append(f"the {cfg.lr_schedule} learning-rate schedule decayed toward step "
+                           f"{old_total} until step {step}, and toward {new_total} after it")
+        return changes
+
+    def check_finite(self) -> None:
+        """:class:`Diverged` unless every loss of the last update and every network weight is
+        finite (one read of each parameter: for the moments before a checkpoint or an
+        evaluation, not for every update)."""
+        for name, loss in self.last_losses.items():
+            value = float(loss)
+            if not np.isfinite(value):
+                raise Diverged(self.global_step, f"the {name} loss is {value}")
+        for attr, module in vars(self).items():
+            if isinstance(module, nn.Module):
+                for pname, param in module.named_parameters():
+                    if not bool(torch.isfinite(param).all()):
+                        raise Diverged(self.global_step, f"{attr}.{pname} holds non-finite "
+                                                         f"values")
 
     # -- learning rates -----------------------------------------------------------------------
 
@@ -462,6 +509,8 @@ class OffPolicyAgent(DeterministicActing):
         self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
         self.ep_penalty = float(c.get("ep_penalty", 0.0))  # absent in older checkpoints
         if state.get("env") is not None:
+            # The one place a run's file is unpickled (it can run code): a checkpoint's env, on
+            # resume of one's own run. Loading the file itself is weights-only.
             self._base_env = pickle.loads(state["env"])
             self.env = normalised_actions(self._base_env)
             self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)

@@ -45,7 +45,8 @@ from agents.analysis.curves import (  # noqa: F401  (band, moving_mean: their fo
     learning_curves,
     moving_mean,
 )
-from agents.sweep.state import EVAL_FILE, STATUS_FILE, SWEEP_FILE
+from agents.runs.files import check_name, inside
+from agents.sweep.state import POINT_KEYS, SWEEP_FILE, json_object, point_results
 
 METRICS = ("return", "fluctuation")
 HIGHER_IS_BETTER = {"return": True, "fluctuation": False}
@@ -73,36 +74,43 @@ class SweepData:
 
 
 def load_sweep(sweep_dir: str | Path) -> SweepData:
-    """Read a sweep directory (ValueError if it holds no sweep)."""
+    """Read a sweep directory; ValueError (one line naming the file) if it holds no sweep or
+    its ``sweep.json`` cannot be read.
+
+    A point counts only if its ``status.json`` says ``done`` and its ``sweep_eval.json`` is
+    its own and complete (:func:`point_results`); every other point is left out of every
+    number, and ``SweepData.missing`` says why (``"<why>: <detail>"``, naming the file for a
+    malformed one).
+    """
     sweep_dir = Path(sweep_dir)
     path = sweep_dir / SWEEP_FILE
     if not path.is_file():
         raise ValueError(f"{sweep_dir} holds no sweep ({SWEEP_FILE} missing); run "
                          f"python -m agents.sweep SPEC --out {sweep_dir} first")
-    sweep = json.loads(path.read_text())
-    points = sweep["points"]
+    sweep = json_object(path)
+    if isinstance(sweep, str):
+        raise ValueError(sweep)
+    points = sweep.get("points")
+    if not isinstance(points, list) or not points:
+        raise ValueError(f"{path}: no list of points (not a sweep.json written by agents.sweep)")
+    for i, p in enumerate(points):
+        if not isinstance(p, dict) or not all(isinstance(p.get(k), t) for k, t in POINT_KEYS):
+            raise ValueError(f"{path}: point {i} is not a table with "
+                             f"{', '.join(k for k, _ in POINT_KEYS)}")
+        check_name(p["name"], f"{path}: point {i} name")
+        inside(sweep_dir, p["name"], f"{path}: point {i} name")
     envs = list(dict.fromkeys(p["env"] for p in points))
     rows = list(dict.fromkeys(p["label"] for p in points))
-    data = SweepData(sweep.get("name", sweep_dir.name), sweep.get("baseline"), envs, rows,
+    data = SweepData(str(sweep.get("name", sweep_dir.name)), sweep.get("baseline"), envs, rows,
                      {e: [] for e in envs})
     for p in points:
         run_dir = sweep_dir / p["name"]
         data.run_dirs.setdefault((p["env"], p["label"]), []).append(run_dir)
-        try:
-            result = json.loads((run_dir / EVAL_FILE).read_text())
-        except (OSError, ValueError):
-            try:
-                status = json.loads((run_dir / STATUS_FILE).read_text())
-            except (OSError, ValueError):
-                status = {}
-            state = status.get("state", "not run")
-            data.missing[p["name"]] = f"{state}: {status['error']}" if status.get("error") \
-                else state
+        result = point_results(run_dir, p)
+        if isinstance(result, str):
+            data.missing[p["name"]] = result
             continue
-        if result.get("protocol") != p["eval"]:
-            data.missing[p["name"]] = "evaluated with another protocol (rerun the sweep)"
-            continue
-        data.episodes[p["env"]] = int(result.get("episodes", 0))
+        data.episodes[p["env"]] = int(result["episodes"])
         for noise, r in result["results"].items():
             if noise not in data.noise[p["env"]]:
                 data.noise[p["env"]].append(noise)
@@ -206,8 +214,8 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
                  f"seed{'s' if seeds != [1] else ''}; baseline: "
                  f"{numbers['baseline'] or 'none'}.")
     if data.missing:
-        lines += ["", f"**{len(data.missing)} run(s) without results** (left out of every "
-                      f"number below):", ""]
+        lines += ["", f"**{len(data.missing)} run(s) left out** of every number below (not "
+                      f"finished, or results that are not the point's own and complete):", ""]
         lines += [f"- `{name}`: {why}" for name, why in sorted(data.missing.items())]
     for metric in METRICS:
         for suffix, cols in _layout(data):

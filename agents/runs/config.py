@@ -22,6 +22,8 @@ with :meth:`RunConfig.from_dict` equals the one written.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import platform
 import subprocess
 from collections.abc import Mapping
@@ -41,9 +43,11 @@ from smoothgym.noise import NoiseSpec
 if TYPE_CHECKING:
     from agents.runs.hyperparams import EnvHyperparams
 
-__all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig",
+__all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig", "config_hash",
            "resolve_options", "versions"]
 
+#: The largest run seed: NumPy's legacy RandomState, which some envs seed, takes 32 bits.
+MAX_SEED = 2**32 - 1
 #: Evaluation episodes start from reset(seed=DEFAULT_EVAL_SEED + i), away from training seeds.
 DEFAULT_EVAL_SEED = 1_000_000
 
@@ -99,11 +103,11 @@ class RunConfig:
     methods: tuple[MethodSpec, ...] = ()
     network: str = ""
     preset: str | None = None
-    seed: int = field(default=0, metadata=_cli("seed of everything random (>= 0)"))
+    seed: int = field(default=0, metadata=_cli("seed of everything random (0 to 2**32 - 1)"))
     obs_noise: float | list[float] | str = field(default=0.0, metadata=_cli(
         "training observation noise U(-S, S): one number, one per dimension, or 'paper' "
         "(the env's paper noise level)", kind="noise"))
-    total_steps: int = field(default=100_000, metadata=_cli("env steps to train for"))
+    total_steps: int = field(default=100_000, metadata=_cli("env steps to train for (>= 1)"))
     checkpoint_every: int = field(default=10_000, metadata=_cli(
         "env steps between checkpoints (>= 1)"))
     eval_episodes: int = field(default=10, metadata=_cli(
@@ -132,6 +136,9 @@ class RunConfig:
     algo_config: Any = field(default_factory=_default_algo_config)
     training_path: str | None = None
     versions: dict[str, Any] = field(default_factory=dict)
+    #: each --resume that raised total_steps: the step, the old and new totals, and what it
+    #: changed against training the new total in one go (empty when exact)
+    extensions: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.methods = parse_methods(self.methods)
@@ -140,13 +147,18 @@ class RunConfig:
     def validate(self) -> None:
         """ValueError naming the flag of the first bad value."""
         for key, check in (("seed", validation.nonnegative_int),
-                           ("total_steps", validation.nonnegative_int),
+                           ("total_steps", validation.positive_int),
                            ("checkpoint_every", validation.positive_int),
                            ("eval_episodes", validation.nonnegative_int),
                            ("eval_seed", validation.nonnegative_int),
                            ("log_every", validation.positive_int),
                            ("eval_every", validation.nonnegative_int)):
             setattr(self, key, check(getattr(self, key), "--" + key.replace("_", "-")))
+        for key in ("seed", "eval_seed"):
+            if getattr(self, key) > MAX_SEED:
+                raise ValueError(f"--{key.replace('_', '-')} must be at most 2**32 - 1 (the "
+                                 f"largest seed every env's random generator takes), got "
+                                 f"{getattr(self, key)}")
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
         self.network = trained_network(self.actor, self.methods)
@@ -212,12 +224,14 @@ class RunConfig:
         return cls(**d, algo_config=config_cls.from_dict(table or {}))
 
 
-#: Options that may differ on resume (they do not change what is computed).
+#: Options that may differ on resume: they do not change what is computed, except that raising
+#: ``total_steps`` (extending a run) can, when a cut last iteration or a linear learning-rate
+#: schedule is involved; config.json's ``extensions`` records exactly what it changed.
 RESUME_MUTABLE = frozenset({"total_steps", "checkpoint_every", "eval_episodes", "eval_seed",
                             "log_every", "score_all_steps", "eval_every", "eval_obs_noise",
                             "eval_env_kwargs", "best_criterion"})
 #: Fields that are not the run's identity (recorded for information).
-INFORMATIONAL = frozenset({"versions", "training_path", "network"})
+INFORMATIONAL = frozenset({"versions", "training_path", "network", "extensions"})
 
 
 def identity(run: RunConfig) -> dict[str, Any]:
@@ -225,6 +239,29 @@ def identity(run: RunConfig) -> dict[str, Any]:
     informational fields (a checkpoint continues a run only if these agree)."""
     skip = RESUME_MUTABLE | INFORMATIONAL
     return {k: v for k, v in run.to_dict().items() if k not in skip}
+
+
+def recorded_identity(run: Mapping[str, Any]) -> dict[str, Any]:
+    """:func:`identity` of a recorded run (config.json, a policy's ``run``), normalised through
+    :class:`RunConfig` so that files written before a field existed compare equal; the raw
+    record without the resumable fields when it does not read back."""
+    try:
+        return identity(RunConfig.from_dict(run))
+    except (ValueError, TypeError, KeyError):
+        skip = RESUME_MUTABLE | INFORMATIONAL
+        return {k: v for k, v in jsonable(dict(run)).items() if k not in skip}
+
+
+def config_hash(run: RunConfig | Mapping[str, Any]) -> str:
+    """16 hex digits of the SHA-256 of a run's :func:`identity` (canonical JSON).
+
+    Policy files, evaluations and sweep results carry it, so that a file that belongs to
+    another run (a swapped ``policy.pt``, a copied evaluation) is recognised and refused. An
+    extended run (``total_steps`` raised) keeps its hash.
+    """
+    ident = identity(run) if isinstance(run, RunConfig) else recorded_identity(run)
+    text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 # -- resolution -------------------------------------------------------------------------------
@@ -360,6 +397,6 @@ def versions() -> dict[str, Any]:
                                 capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = None
-    return {"python": platform.python_version(), "torch": torch.__version__,
+    return {"python": platform.python_version(), "torch": str(torch.__version__),
             "numpy": np.__version__, "gymnasium": gymnasium.__version__,
             "smoothgym": getattr(smoothgym, "__version__", None), "git_commit": commit}

@@ -38,10 +38,12 @@ from agents.methods.registry import build_methods, parse_methods, trained_networ
 from agents.networks.actors import build_actor
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
 from agents.runs.config import DEFAULT_EVAL_SEED
+from agents.runs.provenance import PolicySource, policy_source
 from smoothgym import validation
 from smoothgym.noise import NoiseLike, NoiseSpec
 
-__all__ = ["ActorPolicy", "Controller", "EvalProtocol", "EvalResult", "RunEvaluation", "Step",
+__all__ = ["ActorPolicy", "Controller", "EvalProtocol", "EvalResult", "PolicySource",
+           "RunEvaluation", "Step",
            "constant_action_note", "evaluate_policy", "evaluate_run", "format_table",
            "load_policy", "noise_label", "video_recorder"]
 
@@ -240,12 +242,14 @@ class ActorPolicy:
     """A normalised-action actor as an env-unit policy: ``low + (a + 1) / 2 * (high - low)``.
 
     Called with one observation ``(obs_dim,)`` it returns one action ``(act_dim,)``; with a
-    batch ``(B, obs_dim)`` (one forward pass) it returns ``(B, act_dim)``.
+    batch ``(B, obs_dim)`` (one forward pass) it returns ``(B, act_dim)``. ``source`` says
+    which run and step the actor comes from (:class:`PolicySource`; None when built by hand).
     """
 
     def __init__(self, actor: nn.Module, low: np.ndarray, high: np.ndarray,
-                 methods: Sequence[Any] = ()) -> None:
+                 methods: Sequence[Any] = (), source: PolicySource | None = None) -> None:
         self.actor = actor.eval()
+        self.source = source
         self.methods = list(methods)  # the run's smoothing methods (their evaluation wrappers)
         self.low = np.asarray(low, dtype=np.float64)
         self.half = (np.asarray(high, dtype=np.float64) - self.low) / 2.0
@@ -275,14 +279,26 @@ def load_policy(
     The run's smoothing methods are rebuilt too (``policy.methods``: their ``make_actor``
     shaped the network, their ``wrap_env`` wraps the evaluation envs). ``imports`` are modules
     to import first: those that register a custom actor or method the run used.
+
+    Safe on a received run: the file is loaded weights-only (no code in it runs, see
+    :mod:`agents.runs.checkpoint`). ValueError when ``policy.pt`` belongs to another run than
+    the directory's ``config.json`` (their :func:`~agents.runs.config.config_hash` differ).
+    ``policy.source`` records the step the policy comes from (:class:`PolicySource`).
     """
     import_modules(imports)
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ValueError(f"run directory {run_dir} does not exist")
-    data = load_file(run_dir / POLICY_NAME, POLICY_FORMAT)
-    run = data["run"]
-    obs_dim, act_dim = data["dims"]
+    path = run_dir / POLICY_NAME
+    data = load_file(path, POLICY_FORMAT)
+    run = data.get("run")
+    if not isinstance(run, Mapping):
+        raise ValueError(f"{path} does not record its run configuration")
+    run = dict(run)
+    try:
+        obs_dim, act_dim = (int(d) for d in data["dims"])
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{path} does not record its observation and action sizes") from None
     hint = ("; if the run used a custom actor or method, import the module that registers it "
             "(python -m agents.evaluate RUN --import MODULE, or load_policy(run, "
             "imports=[MODULE]))")
@@ -291,13 +307,15 @@ def load_policy(
         actor = build_actor(run["actor"], obs_dim, act_dim, run["actor_options"], methods)
     except ValueError as exc:
         raise ValueError(f"{run_dir}: {exc}{hint if 'unknown' in str(exc) else ''}") from None
+    except KeyError as exc:
+        raise ValueError(f"{path}: its run configuration lacks {exc}") from None
+    source = policy_source(run_dir, run, data)
     try:
         actor.load_state_dict(data["actor"])
     except (RuntimeError, KeyError) as exc:
-        raise ValueError(f"{run_dir / POLICY_NAME} does not match its run config ({exc})") \
-            from None
+        raise ValueError(f"{path} does not match its run config ({exc})") from None
     return ActorPolicy(actor, np.asarray(data["action_low"]), np.asarray(data["action_high"]),
-                       methods), run
+                       methods, source), run
 
 
 def run_network(run: Mapping[str, Any]) -> str:
@@ -341,6 +359,11 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None,
     if not isinstance(env_kwargs, dict):
         raise ValueError(f"{flag} must be a JSON object, got {env_kwargs!r}")
     shown = json.dumps(env_kwargs)
+    if env_kwargs.get("max_episode_steps") is not None:  # gym.make takes any integer
+        try:
+            validation.positive_int(env_kwargs["max_episode_steps"], "max_episode_steps")
+        except ValueError as exc:
+            raise ValueError(f"{flag} {shown}: {exc}") from None
     try:
         env = make_env(env_id, make_kwargs=env_kwargs, record_fluctuation=False)
     except (TypeError, ValueError) as exc:
@@ -475,9 +498,12 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None, *,
     """Score the trained run in ``run_dir`` under ``protocol`` (default: 10 episodes at the
     training noise); checks everything before the first episode.
 
-    ``record_video``: a folder for a video of every episode (rgb_array rendering, Gymnasium's
-    ``RecordVideo``), ``<env>-noise-<level>-episode-<i>.mp4``; the scores are the same as
-    without it (``payload["videos"]`` lists the files)."""
+    The title and the payload say which step the policy comes from (``step``,
+    ``total_steps``, ``finished``: a run stopped at step 450 of 600 is "unfinished") and the
+    run's ``config_hash``. ``record_video``: a folder for a video of every episode (rgb_array
+    rendering, Gymnasium's ``RecordVideo``), ``<env>-noise-<level>-episode-<i>.mp4``; the
+    scores are the same as without it (``payload["videos"]`` lists the files).
+    """
     protocol = EvalProtocol() if protocol is None else protocol
     policy, run = load_policy(run_dir, protocol.imports)
     levels = [resolve_eval_noise(level, run) for level in protocol.obs_noise]
@@ -497,17 +523,19 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None, *,
             seed=protocol.seed, make_kwargs=make_kwargs, methods=policy.methods,
             score_all_steps=protocol.score_all_steps, wrap=wrap)))
     scoring = describe_scoring(run["env"], protocol.score_all_steps)
+    source: PolicySource | None = getattr(policy, "source", None)
     methods = ", ".join(m["name"] for m in run.get("methods", [])) or "none"
     network = run_network(run)
     actor = run["actor"] if network == run["actor"] else f"{run['actor']} (network {network})"
     title = (f"{run['env']}  actor={actor}  methods={methods}  {protocol.episodes} "
              f"episodes  seeds {protocol.seed}..{protocol.seed + protocol.episodes - 1}"
              + (f"  env kwargs {json.dumps(env_kwargs)}" if env_kwargs else "")
-             + f"\n{scoring}")
+             + f"\n{source.describe() + '; ' if source else ''}{scoring}")
     payload = {"run_dir": str(run_dir), "env": run["env"], "actor": run["actor"],
                "network": network, "methods": run.get("methods", []), "episodes": protocol.episodes,
                "seed": protocol.seed, "env_kwargs": env_kwargs or {}, "scoring": scoring,
                "score_all_steps": protocol.score_all_steps,
+               **(source.to_dict() if source else {}),
                "results": {label: r.to_dict() for label, r in rows}}
     if record_video is not None:
         payload["videos"] = sorted(str(p) for p in Path(record_video).glob(f"{slug}-*.mp4"))

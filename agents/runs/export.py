@@ -30,6 +30,7 @@ run's training noise; a difference above the tolerance (:func:`tolerance`) is an
 from __future__ import annotations
 
 import contextlib
+import glob
 import importlib.util
 import json
 import logging
@@ -161,7 +162,9 @@ def controller_module(run_dir: str | Path, imports: Sequence[str] = ()
             "action_high": np.asarray(record["action_high"], np.float32).tolist(),
             "inputs": ["obs", "state"] if state_dim else ["obs"],
             "outputs": ["action", "next_state"] if state_dim else ["action"],
-            "state_dim": state_dim, "action_units": "env"}
+            "state_dim": state_dim, "action_units": "env",
+            **(policy.source.to_dict() if policy.source else {}),
+            "torch": str(torch.__version__)}
     if state_dim:
         meta["state"] = ("zeros start an episode; pass each step's next_state as the next "
                          "step's state")
@@ -187,7 +190,7 @@ def export_torch(module: nn.Module, path: Path, meta: dict[str, Any]) -> None:
     args, shapes = _examples(meta)
     with torch.no_grad():
         program = torch.export.export(module, args, dynamic_shapes=shapes)
-    atomic_write(path, lambda f: torch.export.save(
+    _write_export(path, lambda f: torch.export.save(
         program, f, extra_files={METADATA_FILE: json.dumps(meta)}))
 
 
@@ -203,12 +206,27 @@ def export_onnx(module: nn.Module, path: Path, meta: dict[str, Any]) -> None:
     model = program.model_proto
     onnx.helper.set_model_props(model, {"smoothgym": json.dumps(meta)})
     onnx.checker.check_model(model)
-    atomic_write(path, lambda f: f.write(model.SerializeToString()))
+    _write_export(path, lambda f: f.write(model.SerializeToString()))
+
+
+def temp_path(path: Path) -> Path:
+    """The one temporary file an export to ``path`` writes before renaming it into place: a
+    killed export leaves only this name, which the next export of the same target removes."""
+    return path.parent / f".{path.name}.export.tmp"
+
+
+def _write_export(path: Path, write: Any) -> None:
+    """:func:`~agents.runs.checkpoint.atomic_write` through :func:`temp_path`, after removing
+    what a killed export left (that name, and the random names of earlier versions)."""
+    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        stale.unlink(missing_ok=True)
+    atomic_write(path, write, temp=temp_path(path))
 
 
 def read_metadata(path: str | Path, fmt: str) -> dict[str, Any]:
     """The metadata written into an exported file."""
     if fmt == "torch":
+        check_torch_export(path)  # torch.export.load can unpickle: check the archive first
         extra = {METADATA_FILE: ""}
         with open(path, "rb") as f:
             torch.export.load(f, extra_files=extra)
@@ -219,10 +237,51 @@ def read_metadata(path: str | Path, fmt: str) -> dict[str, Any]:
     return json.loads(props["smoothgym"])
 
 
+#: Records of a ``torch.export`` archive that torch unpickles when it loads one (its legacy
+#: weights, custom and opaque objects); :func:`check_torch_export` refuses an archive with them.
+_PICKLED_EXPORT_RECORDS = ("data/weights/model.pt", "data/constants/model.pt",
+                           "data/constants/custom_obj_", "data/constants/opaque_obj_")
+
+
+def check_torch_export(path: str | Path) -> None:
+    """ValueError unless ``torch.export.load`` would read ``path`` without unpickling objects.
+
+    ``torch.export.load`` unpickles (``weights_only=False``) the weights and constants an
+    archive marks ``use_pickle``, its custom and opaque objects, and its sample inputs when
+    they are not plain tensors: a received file could run code. This reads the archive's
+    records first and refuses all of those; the files :func:`export_torch` writes have none.
+    """
+    import io
+    import zipfile
+
+    path = Path(path)
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ValueError(f"{path} is not a torch.export archive ({exc})") from None
+    with archive:
+        for name in archive.namelist():
+            inner = name.split("/", 1)[-1]
+            refused = any(inner.startswith(r) for r in _PICKLED_EXPORT_RECORDS) or (
+                inner.endswith("_config.json") and b'"use_pickle": true' in archive.read(name))
+            if inner.startswith("data/sample_inputs/") and not refused:
+                try:
+                    torch.load(io.BytesIO(archive.read(name)), weights_only=True)
+                except Exception:  # noqa: BLE001 - anything but plain tensors and containers
+                    refused = True
+            if refused:
+                raise ValueError(f"refusing {path}: its record {name!r} would be unpickled by "
+                                 f"torch.export.load, which could run code")
+
+
 def load_exported(path: str | Path, fmt: str) -> Any:
     """A NumPy callable of an exported file: ``obs -> action`` (a stateless model) or
-    ``(obs, state) -> (action, next_state)`` (float32 arrays, a batch dimension first)."""
+    ``(obs, state) -> (action, next_state)`` (float32 arrays, a batch dimension first).
+
+    A torch file is checked first (:func:`check_torch_export`): loading it runs no code.
+    """
     if fmt == "torch":
+        check_torch_export(path)
         with open(path, "rb") as f:
             module = torch.export.load(f).module()
 

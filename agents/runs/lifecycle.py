@@ -18,6 +18,8 @@ current iteration, checkpoint and return (``RunResult.stopped_by``); a second on
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import math
 import re
 import secrets
@@ -38,6 +40,7 @@ import torch
 
 from agents.algorithms import ALGORITHMS
 from agents.algorithms.envs import describe_scoring, make_env
+from agents.algorithms.off_policy import Diverged
 from agents.methods.registry import build_methods
 from agents.runs.checkpoint import (
     CHECKPOINT_NAME,
@@ -58,6 +61,7 @@ from agents.runs.config import (
     RESUME_MUTABLE,
     RunConfig,
     check_resume_options,
+    config_hash,
     identity,
     versions,
 )
@@ -75,15 +79,24 @@ from agents.runs.logger import (
     TB_DIR,
     WANDB_DIR,
     RunLogger,
+    check_logs,
     check_track,
 )
 
-__all__ = ["RunResult", "resume_run", "train_run"]
+__all__ = ["RunFailed", "RunResult", "resume_run", "train_run"]
 
 EVAL_NAME = "evaluation.json"
 BEST_DIR = "best"  # the best periodic evaluation's actor: OUT/best/policy.pt
+FAILED_NAME = "failed.json"  # a run that diverged: the step, the error, its last checkpoint
 RUN_FILES = (CONFIG_NAME, CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, POLICY_NAME, PROGRESS_NAME,
-             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR, WANDB_DIR)
+             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR, WANDB_DIR, FAILED_NAME)
+
+
+class RunFailed(RuntimeError):
+    """Training could not go on: it diverged (the run is marked failed in ``failed.json``) or
+    a checkpoint could not be written (a full disk). The message is one line saying where
+    and which checkpoint is kept; the command line prints it and exits 1."""
+
 
 Echo = Callable[[str], None]
 
@@ -93,9 +106,10 @@ class RunResult:
     """What :func:`train_run` / :func:`resume_run` did.
 
     ``stopped_by``: the signal that stopped training early (a checkpoint was written; resume
-    continues), else None. ``evaluation``: the final deterministic evaluation at the training
-    noise (None when the run has no evaluation episodes or was stopped), written to
-    ``evaluation_path``.
+    continues), else None; ``aborted``: a second signal stopped it before that checkpoint
+    (the last one written is kept, ``checkpoint_step``). ``evaluation``: the final
+    deterministic evaluation at the training noise (None when the run has no evaluation
+    episodes or was stopped), written to ``evaluation_path``.
     """
 
     run_dir: Path
@@ -105,6 +119,8 @@ class RunResult:
     evaluation: EvalResult | None = None
     evaluation_path: Path | None = None
     minutes: float = 0.0
+    aborted: bool = False
+    checkpoint_step: int | None = None
 
 
 def has_checkpoint(run_dir: Path) -> bool:
@@ -127,6 +143,15 @@ def training_path(actor: torch.nn.Module) -> str:
     return str(lipsnet.training_path(actor))
 
 
+class Aborted(BaseException):
+    """A second SIGINT / SIGTERM: stop at once, without the checkpoint the first one asked for
+    (a BaseException, like KeyboardInterrupt, so that no handler of errors swallows it)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
 class StopFlag:
     """SIGINT / SIGTERM request a stop at the next iteration boundary; a second one aborts."""
 
@@ -135,7 +160,7 @@ class StopFlag:
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.signum is not None:
-            raise KeyboardInterrupt
+            raise Aborted(signum)
         self.signum = signum
 
     @contextmanager
@@ -158,6 +183,20 @@ def check_run_env_kwargs(run: RunConfig) -> None:
     check_env_kwargs(run.env, run.env_kwargs, "--env-kwargs")
     if run.eval_env_kwargs is not None:
         check_env_kwargs(run.env, run.eval_env_kwargs, "--eval-env-kwargs")
+
+
+def check_buildable(run: RunConfig) -> None:
+    """ValueError naming the problem unless the run's agent can be built: what
+    :func:`make_agent` checks (the env and eval env kwargs, the training env with its noise,
+    the device, the env's model for a model-based algorithm, the actor with its options and
+    methods), on an agent with a one-entry replay buffer, so that every point of a sweep can be
+    checked before the first one trains."""
+    import dataclasses
+
+    check_run_env_kwargs(run)
+    cfg = dataclasses.replace(run.algo_config, buffer_size=1, learning_starts=0)
+    agent = make_agent(dataclasses.replace(run, algo_config=cfg))
+    agent.env.close()
 
 
 def make_agent(run: RunConfig) -> Any:
@@ -183,11 +222,17 @@ class Run:
     def __init__(self, run_dir: Path, run: RunConfig, agent: Any,
                  logger_state: Mapping[str, Any] | None, resumed: bool = False) -> None:
         self.dir, self.run, self.agent, self.resumed = run_dir, run, agent, resumed
+        self.aborted = False  # a second signal stopped training before its checkpoint
         state = dict(logger_state or {})
         self.elapsed = float(state.get("elapsed", 0.0))
         self.returns: deque[float] = deque(state.get("returns", []), maxlen=10)
         self.flucts: deque[float] = deque(state.get("flucts", []), maxlen=10)
         self.best: dict[str, Any] | None = state.get("best")  # the best periodic evaluation
+        #: the step of the last checkpoint written (None before the first one)
+        self.saved_step: int | None = agent.global_step if resumed else None
+        #: the evaluation clock: the step of the last periodic evaluation and their number
+        self.last_eval = int(state.get("last_eval", agent.global_step))
+        self.evaluations = int(state.get("evaluations", 0))
         # the wandb run id (--track wandb), kept so that a resumed run continues the same one
         self.track_id: str | None = state.get("track_id")
         self._t0 = time.perf_counter()
@@ -234,6 +279,11 @@ class Run:
         if not run_dir.is_dir():
             raise ValueError(f"--resume {run_dir}: no such run directory")
         saved = read_json(run_dir / CONFIG_NAME, f"--resume {run_dir}")
+        if (run_dir / FAILED_NAME).is_file():
+            failure = read_json(run_dir / FAILED_NAME, f"--resume {run_dir}")
+            raise ValueError(f"--resume {run_dir}: the run failed ({failure.get('error')}); "
+                             f"resuming it would compute the same again: start a new run "
+                             f"with other options (--overwrite replaces this one)")
         run = RunConfig.from_dict(saved)
         given = dict(overrides or {})
         check_resume_options(given, run)
@@ -264,9 +314,23 @@ class Run:
             raise ValueError(f"--resume {run_dir}: {CHECKPOINT_NAME} belongs to a different "
                              f"run than {CONFIG_NAME} (differs in {diff})")
         agent.load_state_dict(ckpt["agent"])  # ValueError on any mismatch
+        logger_state = dict(ckpt.get("logger") or {})
+        check_logs(run_dir, agent.global_step, agent.episodes, logger_state)
         if run.total_steps < agent.global_step:
             raise ValueError(f"--total-steps {run.total_steps} is below the checkpoint's "
                              f"step {agent.global_step}")
+        old_total = int(saved.get("total_steps", run.total_steps))
+        if run.total_steps > old_total:  # an extension: record whether it is exact
+            changes = agent.extension_changes(old_total, int(run.total_steps))
+            run.extensions = [*run.extensions, {
+                "step": agent.global_step, "from_total_steps": old_total,
+                "to_total_steps": int(run.total_steps), "exact": not changes,
+                "changes": changes}]
+            if changes:
+                warnings.warn(f"--resume {run_dir} --total-steps {run.total_steps}: the "
+                              f"extension is not the run trained {run.total_steps} steps in one "
+                              f"go: {'; '.join(changes)} (recorded in config.json)",
+                              stacklevel=2)
         path_now = training_path(agent.actor)
         if path_now != run.training_path:
             warnings.warn(f"--resume {run_dir}: the run trained on LipsNet's "
@@ -276,21 +340,46 @@ class Run:
             run.training_path = path_now  # what the next resume compares against
         run.versions = versions()
         atomic_json_save(run.to_dict(), run_dir / CONFIG_NAME)
-        return cls(run_dir, run, agent, ckpt.get("logger"), resumed=True)
+        return cls(run_dir, run, agent, logger_state, resumed=True)
 
     def checkpoint(self) -> None:
+        """Save the run's state (only a finite one: :class:`Diverged` otherwise); a write that
+        fails (a full disk) is a :class:`RunFailed` saying that the previous one is intact."""
+        self.agent.check_finite()
         logger_state = {"elapsed": self.elapsed + time.perf_counter() - self._t0,
                         "returns": list(self.returns), "flucts": list(self.flucts),
-                        "best": self.best,
+                        "best": self.best, "last_eval": self.last_eval,
+                        "evaluations": self.evaluations,
                         **({"track_id": self.track_id} if self.track_id else {})}
-        save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(), logger_state,
-                        self._policy_record())
+        step = self.agent.global_step
+        try:
+            save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(),
+                            logger_state, self._policy_record())
+        except (OSError, RuntimeError) as exc:  # torch's zip writer raises RuntimeError
+            raise RunFailed(f"{_write_error(exc, self.dir)} while writing checkpoint {step} "
+                            f"in {self.dir}; {self._kept('the previous checkpoint', 'intact')}"
+                            ) from None
+        self.saved_step = step
+
+    def _kept(self, which: str = "the last good checkpoint", state: str = "kept") -> str:
+        if self.saved_step is None:
+            return "no checkpoint was written before"
+        return f"{which} (step {self.saved_step}) is {state}"
+
+    def fail(self, exc: Diverged) -> RunFailed:
+        """Mark the run failed (``failed.json``) after ``exc``; the error to raise."""
+        message = f"{exc}; {self._kept()}"
+        with contextlib.suppress(OSError):
+            atomic_json_save({"error": str(exc), "step": exc.step,
+                              "checkpoint_step": self.saved_step}, self.dir / FAILED_NAME)
+        return RunFailed(f"{message}; the run is marked failed in {self.dir / FAILED_NAME}")
 
     def _policy_record(self) -> dict[str, Any]:
         a = self.agent
         return {"actor": a.actor.state_dict(), "dims": (a.obs_dim, a.act_dim),
                 "action_low": np.asarray(a.action_space.low).tolist(),
-                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step}
+                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step,
+                "total_steps": int(self.run.total_steps), "config_hash": config_hash(self.run)}
 
     def periodic_evaluation(self, logger: RunLogger) -> None:
         """Evaluate the current actor deterministically; keep it in OUT/best/ if it is best.
@@ -299,6 +388,7 @@ class Run:
         training env and the agent's random streams are untouched, so resume stays exact.
         """
         a, run = self.agent, self.run
+        a.check_finite()
         noise = run.obs_noise if run.eval_obs_noise is None else run.eval_obs_noise
         result = evaluate_policy(a.predict, run.env, episodes=int(run.eval_episodes),
                                  obs_noise=noise, seed=int(run.eval_seed), methods=a.methods,
@@ -318,6 +408,7 @@ class Run:
                                "run": run.to_dict(), **self._policy_record(),
                                "evaluation": scores}, best_dir / POLICY_NAME)
         logger.evaluation(a.global_step, scores, best=is_best)
+        self.last_eval, self.evaluations = a.global_step, self.evaluations + 1
 
     def open_books(self, tensorboard: bool, track: str | None = None) -> None:
         """Start the logs (progress.csv, eval.csv, TensorBoard, the tracker: truncated to the
@@ -331,7 +422,7 @@ class Run:
                                 track_id=self.track_id or "")
         self._t0 = time.perf_counter()
         self._last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
-                      "step": a.global_step, "eval": a.global_step}
+                      "step": a.global_step}
 
     def close_books(self) -> None:
         self.logger.close()
@@ -347,7 +438,11 @@ class Run:
         agent, run, last, logger = self.agent, self.run, self._last, self.logger
         now = time.perf_counter()
         sps = (agent.global_step - last["step"]) / max(now - last["t"], 1e-9)
-        train_stats = {**{f"{k}_loss": float(v) for k, v in agent.last_losses.items()},
+        losses = {k: float(v) for k, v in agent.last_losses.items()}  # read for the log
+        for name, value in losses.items():  # anyway: checking them costs nothing more
+            if not math.isfinite(value):
+                raise Diverged(agent.global_step, f"the {name} loss is {value}")
+        train_stats = {**{f"{k}_loss": v for k, v in losses.items()},
                        **agent.training_scalars()}
         for rec in finished:
             self.returns.append(rec["return"])
@@ -361,9 +456,8 @@ class Run:
             last["log"] = agent.global_step
         advanced = agent.global_step - last["step"]
         last["step"], last["t"] = agent.global_step, now
-        if run.eval_every > 0 and agent.global_step - last["eval"] >= run.eval_every:
-            self.periodic_evaluation(logger)
-            last["eval"] = agent.global_step
+        if run.eval_every > 0 and agent.global_step - self.last_eval >= run.eval_every:
+            self.periodic_evaluation(logger)  # on the clock of the uninterrupted run
         if self.checkpoint_due:
             self.checkpoint()
             last["ckpt"] = agent.global_step
@@ -397,6 +491,11 @@ class Run:
             with stop.installed():
                 a.learn(int(run.total_steps), callback)
                 self.checkpoint()
+        except Aborted as exc:
+            self.aborted = True
+            return exc.signum
+        except Diverged as exc:
+            raise self.fail(exc) from None
         finally:
             bar.close()
             self.close_books()
@@ -417,11 +516,27 @@ class Run:
         payload = {"env": run.env, "actor": run.actor, "network": run.network,
                    "methods": [m.record() for m in run.methods],
                    "env_kwargs": run.evaluation_env_kwargs,
-                   "step": self.agent.global_step, "episodes": run.eval_episodes,
+                   "step": self.agent.global_step, "config_hash": config_hash(run),
+                   "episodes": run.eval_episodes,
                    "seed": run.eval_seed,
                    "scoring": describe_scoring(run.env, run.score_all_steps),
                    "results": {noise_label(run.obs_noise): result.to_dict()}}
         return result, write_json_safely(payload, self.dir / EVAL_NAME)
+
+
+def _write_error(exc: BaseException, directory: Path) -> str:
+    """"no space left on device" when that is why a write failed, else the error itself."""
+    chain: list[BaseException] = []
+    while exc is not None and exc not in chain:
+        chain.append(exc)
+        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    full = any(isinstance(e, OSError) and e.errno == errno.ENOSPC for e in chain)
+    with contextlib.suppress(OSError):
+        full = full or shutil.disk_usage(directory).free == 0
+    if full:
+        return "no space left on device"
+    first = str(chain[0]).strip().splitlines()
+    return f"cannot write ({type(chain[0]).__name__}: {first[0] if first else ''})"
 
 
 def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | None,
@@ -432,7 +547,8 @@ def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | N
     signum = run_obj.train(progress=progress, tensorboard=tensorboard, track=track)
     run, step = run_obj.run, run_obj.agent.global_step
     minutes = (time.perf_counter() - t0) / 60
-    result = RunResult(run_obj.dir, run, step, signum, minutes=minutes)
+    result = RunResult(run_obj.dir, run, step, signum, minutes=minutes,
+                       aborted=run_obj.aborted, checkpoint_step=run_obj.saved_step)
     if signum is not None:
         return result
     if echo is not None:
@@ -472,7 +588,11 @@ def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
 
     ``overrides`` are canonical run options; only those that do not change what is computed
     may differ from the saved ones (:data:`~agents.runs.config.RESUME_MUTABLE`, e.g.
-    ``total_steps`` to extend a run).
+    ``total_steps`` to extend a run). An extension equals training the new total in one go
+    unless the last iteration was cut at the old total (``train_freq`` does not divide it) or
+    a linear learning-rate schedule decayed toward the old total: then it warns, and
+    config.json's ``extensions`` records exactly what changed
+    (:meth:`~agents.algorithms.off_policy.OffPolicyAgent.extension_changes`).
     """
     if threads is not None and int(threads) < 1:
         raise ValueError(f"--threads must be >= 1, got {threads}")

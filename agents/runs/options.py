@@ -254,7 +254,7 @@ def flag_of(dest: str) -> str:
 #: config.json keys a table may hold beside the flags (a run's resolved configuration).
 CONFIG_TABLES = ("actor_options", "methods", *ALGORITHMS)
 #: config.json keys that are recorded for information and read back as nothing.
-INFORMATIONAL = ("versions", "training_path", "preset", "network")
+INFORMATIONAL = ("versions", "training_path", "preset", "network", "extensions")
 
 
 def _is_int(v: Any) -> bool:
@@ -336,10 +336,10 @@ def options_from_mapping(table: Mapping[str, Any], where: str = "",
     Keys are the flags' names (``random_steps``, ``actor_hidden``, ``method``, ...) or the
     tables of a config.json (``td3`` / ``infadp`` / ``spil``: the algorithm's fields;
     ``actor_options``; ``methods``: the method records); ``versions``, ``training_path``,
-    ``preset`` and ``network`` (recorded for information) are ignored. ``None`` means "the
-    default". Raises a ValueError naming ``where`` and the key for an unknown key (with the
-    closest names) or a value of the wrong type. ``reserved(key)`` may return an error for
-    keys the caller sets itself.
+    ``preset``, ``network`` and ``extensions`` (recorded for information) are ignored.
+    ``None`` means "the default". Raises a ValueError naming ``where`` and the key for an
+    unknown key (with the closest names) or a value of the wrong type. ``reserved(key)`` may
+    return an error for keys the caller sets itself.
     """
     table_ = option_table()
     algo_names = config_fields()

@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from agents.runs.files import inside
 from agents.runs.options import command_line
 from agents.sweep.driver import plan, run_sweep
 from agents.sweep.spec import Point, SpecError, Sweep, load_spec, point_options
@@ -59,6 +60,7 @@ def format_plan(sweep: Sweep, sweep_dir: Path, rows: list[tuple[Point, str]]) ->
               ("new", "resume", "evaluate", "retry", "failed", "done")}
     lines = [f"sweep {sweep.name}: {len(rows)} points ({sizes}) in {sweep_dir}",
              "  " + ", ".join(f"{n} {s}" for s, n in counts.items() if n)]
+    lines += [f"  {note}" for note in sweep.merged]
     width = max(len(p.name) for p, _ in rows)
     for p, state in rows:
         lines.append(f"  {p.index:>4}  {state:<8}  {p.name:<{width}}  "
@@ -75,6 +77,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         sweep = load_spec(args.spec)
         sweep_dir = args.out or Path("runs") / "sweeps" / re.sub(r"[^\w.-]+", "-", sweep.name)
+        if args.out is None:  # the spec's name stays one directory under runs/sweeps
+            try:
+                inside(sweep_dir.parent, sweep_dir.name, "name")
+            except ValueError as exc:
+                raise SpecError(str(exc)) from None
         if args.workers is not None and args.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {args.workers}")
         for name in ("cpus_per_task", "gpus_per_task"):
