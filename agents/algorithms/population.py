@@ -433,7 +433,8 @@ class TD3Population:
                         p.requires_grad_(True)
                 polyak_update(self._target, self._online, cfg.tau)
                 with torch.no_grad():  # buffers (spectral norm's power-iteration vectors)
-                    for target, online in zip(self._target_buffers, self._online_buffers):
+                    for target, online in zip(self._target_buffers, self._online_buffers,
+                                              strict=True):
                         target.copy_(online)
                 for j, m in enumerate(self.members):
                     m.last_losses["actor"] = actor_loss[j].detach()
