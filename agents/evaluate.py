@@ -44,6 +44,14 @@ def parse_eval_noise(text: str) -> float | str:
             f"noise) or 'train' (the run's training noise)") from None
 
 
+def named_env_kwargs(text: str) -> tuple[str, dict]:
+    """One ``--extra-env-kwargs NAME=JSON`` word."""
+    name, sep, raw = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=JSON, got {text!r}")
+    return name, parse_env_kwargs(raw)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m agents.evaluate",
@@ -62,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "the env's own), e.g. '{\"init_low\": -0.5, \"init_high\": 0.5}' "
                         "(the double integrator's starts U[-0.5, 0.5]^2) or "
                         "'{\"init_errors\": [0, 0, 0, 0]}' (the vehicles start on the reference)")
+    p.add_argument("--extra-env-kwargs", type=named_env_kwargs, action="append", default=[],
+                   metavar="NAME=JSON",
+                   help="score every level again with these gym.make arguments, rows labelled "
+                        "'LEVEL @NAME' (may be repeated), e.g. train_space='{\"init_low\": -1, "
+                        "\"init_high\": 1}' beside --env-kwargs' U[-0.5, 0.5]^2")
     p.add_argument("--score-all-steps", action="store_true",
                    help="score the fluctuation over every step, not the setup's window (the "
                         "paper scored the first 500 steps of cartpole and reacher)")
@@ -91,7 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 obs_noise=tuple(args.obs_noise or [TRAIN_NOISE]),
                                 seed=args.seed, env_kwargs=args.env_kwargs,
                                 score_all_steps=args.score_all_steps,
-                                imports=tuple(args.imports))
+                                imports=tuple(args.imports),
+                                extra_env_kwargs=dict(args.extra_env_kwargs))
         evaluation = evaluate_run(args.run_dir, protocol, record_video=args.record_video)
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")

@@ -70,11 +70,11 @@ def lqr_reference(sweep: Sweep, train_noise: Any = 0.0, env: str = ENV) -> Refer
     """The LQR controller ``a = clip(-K x)`` under the sweep's evaluation protocol (cached).
 
     It acts on the (noisy) observation, as the learned policies do, at every noise level of
-    the protocol (``train``: the group's training noise); the cache is reused while the
-    protocol is unchanged.
+    the protocol (``train``: the group's training noise) and from each of its start sets
+    (``extra_env_kwargs``); the cache is reused while the protocol is unchanged.
     """
     from agents.algorithms.lqr import LQR
-    from agents.runs.evaluate import evaluate_policy, resolve_eval_noise
+    from agents.runs.evaluate import evaluate_policy
 
     protocol = sweep.protocol[env]
     path = reference_path(sweep.path, "lqr", env)
@@ -85,11 +85,10 @@ def lqr_reference(sweep: Sweep, train_noise: Any = 0.0, env: str = ENV) -> Refer
     args = protocol_args(protocol)
     lqr = LQR()
     results = {}
-    for level in args.obs_noise:
-        label, noise = resolve_eval_noise(level, {"obs_noise": train_noise})
+    for label, noise, kwargs in args.cells({"obs_noise": train_noise}):
         results[label] = evaluate_policy(
             lqr, env, episodes=args.episodes, obs_noise=noise, seed=args.seed,
-            make_kwargs=args.env_kwargs, score_all_steps=args.score_all_steps).to_dict()
+            make_kwargs=kwargs, score_all_steps=args.score_all_steps).to_dict()
     write_reference(path, {"controller": "lqr", "gain": lqr.gain.ravel().tolist(), "env": env,
                            "protocol": protocol, "train_noise": train_noise,
                            "results": results})

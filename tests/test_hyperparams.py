@@ -109,7 +109,8 @@ def test_the_listing_of_a_table_is_a_train_table_that_gives_the_same_run() -> No
 def test_list_hyperparams_on_the_command_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert train_main(["--list-hyperparams", "--algo", "infadp"]) == 0
     out = capsys.readouterr().out
-    assert "agents/hyperparams/infadp.toml" in out and f"{DI}: actors.mlp-sn" in out
+    assert "agents/hyperparams/infadp.toml" in out and \
+        f"{DI}: reward_scale, alternate_updates, actors.mlp-sn" in out
     assert train_main(["--list-hyperparams", "--env", REACHER, "--actor", "lipsnet-l"]) == 0
     out = capsys.readouterr().out
     assert "k_init = 50.0\npenalty = 1e-05" in out

@@ -212,7 +212,7 @@ def test_a_point_counts_only_when_finished_and_its_results_are_its_own(
     assert s["n"] == 2 and s["mean"] == pytest.approx(-90.0)
     assert report_main([str(sweep_dir), "--resamples", "200", "--no-figures"]) == 0
     md = (sweep_dir / "report" / "report.md").read_text()
-    assert f"- `{name}`: {reason}" in md and "(n=2)" in md
+    assert f"- `{name}`: {reason}" in md and "(n=2, range)" in md
 
 
 def test_results_of_another_configuration_are_left_out(tmp_path: Path) -> None:

@@ -394,7 +394,7 @@ def test_local_sweep_killed_and_rerun(local_sweep: Path, spec_file: Path,
     assert not data.missing
     for row in ("mlp", "mlp-sn"):
         line = next(ln for ln in md.splitlines() if ln.startswith(f"| {row} |"))
-        assert line.count("(n=2)") == 2
+        assert line.count("(n=2, range)") == 2
 
 
 def test_changed_evaluation_protocol_reevaluates_only(local_sweep: Path, tmp_path: Path,

@@ -15,8 +15,18 @@ updates, each one value step and one policy step on the same batch of 64 stored 
   ``mean(sum_{k<n} gamma^k r_k + gamma^n V'(x_n))``. A LipsNet actor adds its
   ``lambda * mean(K(x)^2)`` gradient in the same backward pass (order-proof).
 
-The original implementation alternated the two steps over iterations (value on even, policy
-on odd update counts): ``alternate_updates=True`` does that. Termination inside a rollout masks
+Two settings table 9 does not state, with the original implementation's values in the double
+integrator's hyperparameter table (``agents/hyperparams/infadp.toml``, what ``agents.train`` and
+the sweeps use) and the neutral ones as this class's defaults:
+
+* ``alternate_updates``: the original alternated the two steps (value on even, policy on odd
+  update counts; table 9's "1 update per iteration" is one of the two); False does both on
+  every update;
+* ``reward_scale``: the original multiplied every model reward by 0.1 inside both losses
+  (V is learned in those units). The returns the env reports are unscaled; what the scale
+  changes is the weight of LipsNet's ``lambda * mean(K^2)`` against the return, 10x at 0.1.
+
+Termination inside a rollout masks
 later rewards and the bootstrap (the model includes the env's -100 penalty). What the policy
 sees at the first rollout step follows the original (``rollout_obs``; see
 :mod:`agents.algorithms.model_based`).
@@ -37,10 +47,12 @@ class INFADPConfig(ModelBasedConfig):
     """INFADP hyperparameters; the defaults are paper table 9 (double integrator)."""
 
     alternate_updates: bool = False  # the original: value and policy steps on alternate updates
+    reward_scale: float = 1.0  # model rewards times this in both losses (the original: 0.1)
 
     FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
         **ModelBasedConfig.FIELD_CHECKS,
-        "bool": (*ModelBasedConfig.FIELD_CHECKS["bool"], "alternate_updates")}
+        "bool": (*ModelBasedConfig.FIELD_CHECKS["bool"], "alternate_updates"),
+        "positive_real": (*ModelBasedConfig.FIELD_CHECKS["positive_real"], "reward_scale")}
 
 
 class INFADP(ModelBasedAgent):
@@ -60,9 +72,15 @@ class INFADP(ModelBasedAgent):
     algo: ClassVar[str] = "infadp"
     config: INFADPConfig
 
+    @property
+    def reward_scale(self) -> float:
+        """The factor of every model reward in the losses (``config.reward_scale``)."""
+        return self.config.reward_scale
+
     def policy_loss(self, obs: torch.Tensor, state: torch.Tensor,
                     rollout: Rollout | None = None) -> torch.Tensor:
-        """``-mean(sum_{k<n} gamma^k r_k + gamma^n V'(x_n))`` through the policy and the model.
+        """``-mean(sum_{k<n} gamma^k c r_k + gamma^n V'(x_n))`` through the policy and the model
+        (``c``: ``reward_scale``).
 
         ``rollout``: a differentiable rollout of the policy from this batch, reused (V' is read
         now, after the value step); by default the model is rolled here.

@@ -416,16 +416,22 @@ class ModelBasedAgent(OffPolicyAgent):
 
     # -- model rollouts -----------------------------------------------------------------------
 
+    @property
+    def reward_scale(self) -> float:
+        """The factor of every model reward in a rollout's return (INFADP's option; 1 here)."""
+        return 1.0
+
     def rollout(self, obs: torch.Tensor, state: torch.Tensor, n: int) -> Rollout:
         """Roll the model ``n`` steps under the policy from clean ``state``.
 
         Differentiable with respect to the actor's parameters when grad is enabled. The policy
         sees ``obs`` (the stored observation) at the first step when ``rollout_obs`` is
         ``"stored"``, the model's clean observation otherwise and at every later step. Rewards
-        after a terminating step are masked out (the original's done mask). With
+        after a terminating step are masked out (the original's done mask), and each is
+        multiplied by :attr:`reward_scale` (``returns`` is in those units). With
         ``rollout_clip=False`` neither the actor nor the model clips the action.
         """
-        gamma = self.config.gamma
+        gamma, scale = self.config.gamma, self.reward_scale
         returns = torch.zeros(state.shape[0])
         alive = torch.ones(state.shape[0])
         constraints = []
@@ -435,7 +441,7 @@ class ModelBasedAgent(OffPolicyAgent):
                 self.model.observe(x)
             out = self.model.step(x, self.to_env_units(self._rollout_action(seen)),
                                   clip=self.config.rollout_clip)
-            returns = returns + (gamma**k) * alive * out.reward
+            returns = returns + (scale * gamma**k) * alive * out.reward
             if out.constraint is not None:
                 constraints.append(out.constraint)
             alive = alive * (1.0 - out.terminated)

@@ -3,8 +3,8 @@
 
 A sweep directory (``agents.sweep``) is read with ``agents.report.load_sweep``; each cell's
 scores over seeds are summarised by ``agents.analysis.stats.summarize`` (the interquartile mean
-with its
-95 % percentile-bootstrap CI, and mean ± std), exactly as ``agents.report`` does. What is
+with its 95 % percentile-bootstrap CI, the range below 5 seeds, and mean ± std), exactly as
+``agents.report`` does. What is
 specific to the paper's tables lives here: one table per env and training noise, rows = (noise
 level, actor), our numbers beside the paper's mean ± std, and reference controllers (LQR, MPC)
 evaluated with the sweep's own evaluation protocol, cached as JSON under
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.analysis import stats
-from agents.analysis.report import SWEEP_FILE, SweepData, load_sweep
+from agents.analysis.report import SWEEP_FILE, SweepData, best_row, load_sweep
 from agents.runs.evaluate import EvalProtocol
 
 REFERENCES = "references"
@@ -37,9 +37,10 @@ def paper_actor(actor: str) -> str:
 
 
 def noise_value(label: str) -> float | None:
-    """The number of a noise label of the evaluation JSON (``"0.0001"``), else None."""
+    """The number of a noise label of the evaluation JSON (``"0.0001"``; ``"0.2 @train_space"``
+    of a further start set), else None."""
     try:
-        return float(label)
+        return float(label.split(" @")[0])
     except ValueError:
         return None
 
@@ -69,9 +70,11 @@ class Sweep:
     groups: list[Group]
     protocol: dict[str, dict[str, Any]]  # env -> the [eval] protocol of its points
 
-    def summary(self, group: Group, actor: str, noise: str,
-                metric: str) -> stats.Summary | None:
-        sample = self.data.sample(group.env, noise, group.actors[actor], metric)
+    def summary(self, group: Group, actor: str, noise: str, metric: str,
+                best: bool = False) -> stats.Summary | None:
+        """The cell's summary over seeds (``best``: of the runs' ``best/`` policies)."""
+        row = best_row(group.actors[actor]) if best else group.actors[actor]
+        sample = self.data.sample(group.env, noise, row, metric)
         return stats.summarize(sample) if sample else None
 
 
@@ -169,8 +172,11 @@ def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
     data = sweep.data
     present = [a for a in actors if a in group.actors] + \
         [a for a in group.actors if a not in actors]
+    ns = {len(v) for k, v in data.scores.items() if k[0] == group.env}
+    interval = "95 % CI" if ns and min(ns) >= stats.MIN_CI_N else \
+        "range" if ns and max(ns) < stats.MIN_CI_N else f"95 % CI; range if n < {stats.MIN_CI_N}"
     head = "| noise | actor | n |" + "".join(
-        f" {short} IQM [95 % CI] | {short} mean ± std | paper {short} |"
+        f" {short} IQM [{interval}] | {short} mean ± std | paper {short} |"
         for _, short in METRICS)
     lines = [head, "|---" * (3 + 3 * len(METRICS)) + "|"]
 
@@ -186,10 +192,12 @@ def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
     lines += [reference_row(ref, noise) for ref in references for noise in ref.results
               if noise not in levels]  # e.g. the noise-free MPC
     for noise in levels:
-        for actor in present:
-            sums = {m: sweep.summary(group, actor, noise, m) for m, _ in METRICS}
+        for actor, best in ((a, b) for a in present for b in (False, True)):
+            sums = {m: sweep.summary(group, actor, noise, m, best) for m, _ in METRICS}
+            if best and all(s is None for s in sums.values()):
+                continue  # no best/ policies
             n = max((s.n for s in sums.values() if s is not None), default=0)
-            cells = [f"| {noise} | {actor} | {n} |"]
+            cells = [f"| {noise} | {actor}{' (best)' if best else ''} | {n} |"]
             theirs = paper(paper_actor(group.actor_of[actor]), noise_value(noise))
             for i, (metric, _) in enumerate(METRICS):
                 s = sums[metric]
@@ -206,6 +214,8 @@ def describe(sweep: Sweep, group: Group) -> str:
     p = sweep.protocol.get(group.env, {})
     steps = ", ".join(f"{s:,}" for s in sorted(group.steps))
     kwargs = f", env kwargs `{json.dumps(p['env_kwargs'])}`" if p.get("env_kwargs") else ""
+    kwargs += "".join(f"; @{k}: env kwargs `{json.dumps(v)}`"
+                      for k, v in (p.get("extra_env_kwargs") or {}).items())
     return (f"`{sweep.path}` ({sweep.data.name}), {group.env}, training noise "
             f"{group.train_noise}, {steps} env steps, seeds {sorted(group.seeds)}; evaluation: "
             f"{p.get('episodes', '?')} episodes per noise level, seeds {p.get('seed', '?')}.."
@@ -213,10 +223,14 @@ def describe(sweep: Sweep, group: Group) -> str:
 
 
 FOOTNOTE = ("*Ours: each run's mean over its evaluation episodes, then over seeds (n): the "
-            "interquartile mean with its 95 % percentile bootstrap CI (agents.analysis.stats, as "
-            "agents.report) and mean ± std (population) for comparison with the paper's mean "
-            "± std. A reference controller is one deterministic policy: its cells are mean ± "
-            "std over its evaluation episodes (n = episodes).*")
+            "interquartile mean with, from 5 seeds on, its 95 % percentile bootstrap CI, and "
+            "below 5 seeds the range [min, max] of the n scores (what that bootstrap gives "
+            "there; not a confidence interval) (agents.analysis.stats, as agents.report), and "
+            "mean ± std (population) for comparison with the paper's mean ± std. A row "
+            "'(best)' scores the runs' best periodic-evaluation policies (best/), the other "
+            "rows their final policies; a noise level '@NAME' is the protocol's further start "
+            "set NAME. A reference controller is one deterministic policy: its cells are mean "
+            "± std over its evaluation episodes (n = episodes).*")
 
 
 def missing_lines(sweep: Sweep) -> list[str]:

@@ -7,16 +7,18 @@ or from Python, :func:`write_report` (the command line's work) or :func:`load_sw
 :func:`compute` (the numbers).
 
 Reads ``SWEEP_DIR/sweep.json`` (written by ``agents.sweep``) and each point's
-``sweep_eval.json`` and ``progress.csv``. A point's score at a noise level is its mean over the
-evaluation episodes (return, and action fluctuation ratio: paper eq. 3); the statistics are over
-seeds (:mod:`agents.analysis.stats`):
+``sweep_eval.json`` and ``progress.csv``; a row's best periodic-evaluation policies (``best/``,
+when the runs have them) are a row of their own, ``ROW (best)``. A point's score at a noise
+level is its mean over the evaluation episodes (return, and action fluctuation ratio: paper
+eq. 3); the statistics are over seeds (:mod:`agents.analysis.stats`):
 
 - tables in the paper's layout, rows = methods (the grid's rows), columns = noise levels of an
   env (or envs, when every env has one level): the interquartile mean with its 95 % percentile
-  bootstrap CI, then mean ± std for comparison with papers;
+  bootstrap CI (with fewer than 5 seeds: the range of the scores, so labelled), then mean ± std
+  for comparison with papers;
 - the probability of improvement of every row over the baseline row (``baseline`` in the spec,
   else ``mlp``), in return (higher is better) and in fluctuation (lower is better), per cell and
-  averaged over cells (stratified bootstrap);
+  averaged over cells (stratified bootstrap), with a one-sided permutation p-value per cell;
 - figures: return vs fluctuation per env and noise level with CI whiskers and the Pareto front,
   return and fluctuation vs noise level per method, learning curves with bands (training
   episodes, and the periodic evaluations of ``eval.csv`` when the runs have them;
@@ -111,13 +113,33 @@ def load_sweep(sweep_dir: str | Path) -> SweepData:
             data.missing[p["name"]] = result
             continue
         data.episodes[p["env"]] = int(result["episodes"])
-        for noise, r in result["results"].items():
-            if noise not in data.noise[p["env"]]:
-                data.noise[p["env"]].append(noise)
-            for metric in METRICS:
-                data.scores.setdefault((p["env"], noise, p["label"], metric), {})[
-                    int(p["seed"])] = float(r[f"{metric}_mean"])
+        best = result.get("best")
+        scored = [(p["label"], result["results"])]
+        if isinstance(best, dict) and _finite_results(best.get("results")):
+            scored.append((best_row(p["label"]), best["results"]))
+        for row, results in scored:
+            if row not in data.rows:
+                data.rows.append(row)
+            for noise, r in results.items():
+                if noise not in data.noise[p["env"]]:
+                    data.noise[p["env"]].append(noise)
+                for metric in METRICS:
+                    data.scores.setdefault((p["env"], noise, row, metric), {})[
+                        int(p["seed"])] = float(r[f"{metric}_mean"])
     return data
+
+
+def _finite_results(results: Any) -> bool:
+    """Whether ``results`` is a non-empty table of finite return and fluctuation means."""
+    return isinstance(results, dict) and bool(results) and all(
+        isinstance(r, dict) and all(isinstance(r.get(f"{m}_mean"), (int, float)) and
+                                    math.isfinite(r[f"{m}_mean"]) for m in METRICS)
+        for r in results.values())
+
+
+def best_row(label: str) -> str:
+    """The row of a grid row's best periodic evaluations' policies (``best/``)."""
+    return f"{label} (best)"
 
 
 # -- numbers ------------------------------------------------------------------------------------
@@ -158,9 +180,11 @@ def compute(data: SweepData, *, confidence: float = stats.CONFIDENCE,
                     pairs.append((x, y))
                     p, lo, hi = stats.poi_ci([(x, y)], higher_is_better=HIGHER_IS_BETTER[
                         metric], confidence=confidence, n_resamples=n_resamples, seed=seed)
+                    pv = stats.permutation_p_value(x, y, higher_is_better=HIGHER_IS_BETTER[
+                        metric], seed=seed)
                     poi.append({"env": env, "noise": noise, "method": row, "baseline": base,
                                 "metric": metric, "poi": p, "ci_low": lo, "ci_high": hi,
-                                "n": len(x), "n_baseline": len(y)})
+                                "p_value": pv, "n": len(x), "n_baseline": len(y)})
                 if len(pairs) > 1:
                     p, lo, hi = stats.poi_ci(pairs, higher_is_better=HIGHER_IS_BETTER[metric],
                                              confidence=confidence, n_resamples=n_resamples,
@@ -242,7 +266,8 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
                         v = f"**{v}**"
                     ci = f" [{_num(s['ci_low'])}, {_num(s['ci_high'])}]" \
                         if math.isfinite(s["ci_low"]) else ""
-                    a.append(f"{v}{ci} (n={s['n']})")
+                    rng = ", range" if s.get("interval") == "range" else ""
+                    a.append(f"{v}{ci} (n={s['n']}{rng})")
                     b.append(f"{_num(s['mean'])} ± {_num(s['std'])}")
                 iqm_rows.append(f"| {r} | " + " | ".join(a) + " |")
                 mean_rows.append(f"| {r} | " + " | ".join(b) + " |")
@@ -250,7 +275,10 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
                       "", f"*Interquartile mean over seeds (n) of each run's mean over its "
                           f"evaluation episodes, with its {conf} percentile bootstrap "
                           f"confidence interval ({numbers['n_resamples']} resamples, seed "
-                          f"{numbers['bootstrap_seed']}); bold: the best IQM.*",
+                          f"{numbers['bootstrap_seed']}) from {stats.MIN_CI_N} seeds on; "
+                          f"below (cells marked 'range') the bracket is the range [min, max] "
+                          f"of the n scores, which is what that bootstrap gives there, not a "
+                          f"confidence interval; bold: the best IQM.*",
                       "", header, rule, *mean_rows, "",
                       "*Mean ± standard deviation (population, ddof 0) over seeds of the same "
                       "per-run scores, for comparison with papers' tables.*"]
@@ -277,14 +305,19 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
                         continue
                     ci = f" [{p['ci_low']:.2f}, {p['ci_high']:.2f}]" \
                         if math.isfinite(p["ci_low"]) else ""
-                    cells_.append(f"{p['poi']:.2f}{ci}")
+                    pv = f", p {p['p_value']:.3g}" if "p_value" in p else ""
+                    cells_.append(f"{p['poi']:.2f}{ci}{pv}")
                 lines.append(f"| {r} | " + " | ".join(cells_) + " |")
             lines += ["", f"*P(X {sign} Y): the probability that a run X of the method has a "
                           f"{'higher' if sign == '>' else 'lower'} {metric} than a run Y of "
                           f"{numbers['baseline']} (ties count 1/2; 0.5 = no difference), with "
                           f"its {conf} bootstrap CI; 'all cells' averages over every env and "
                           f"noise level, resampling each cell's seeds separately (stratified "
-                          f"bootstrap; Agarwal et al. 2021).*"]
+                          f"bootstrap; Agarwal et al. 2021). p: the one-sided permutation "
+                          f"p-value of the method's mean {metric} being "
+                          f"{'higher' if sign == '>' else 'lower'} than {numbers['baseline']}'s "
+                          f"(exact over every split of the seeds; 3 against 3 seeds cannot go "
+                          f"below 0.05).*"]
     for title, key in (("Return vs fluctuation (Pareto front)", "pareto"),
                        ("Return and fluctuation vs noise level", "noise"),
                        ("Learning curves", "learning"),
@@ -303,7 +336,7 @@ def _short(env: str) -> str:
 
 
 CSV_COLUMNS = ("table", "env", "noise", "method", "metric", "n", "iqm", "ci_low", "ci_high",
-               "mean", "std", "baseline", "poi", "n_baseline")
+               "interval", "mean", "std", "baseline", "poi", "p_value", "n_baseline")
 
 
 def to_csv(numbers: dict[str, Any]) -> str:
@@ -406,7 +439,8 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
             ax.grid(alpha=0.3)
         axes[0][0].set_ylabel("return (IQM)")
         axes[0][-1].legend(fontsize=7)
-        fig.suptitle(f"{_short(env)}: IQM over seeds, {conf} bootstrap CI whiskers")
+        fig.suptitle(f"{_short(env)}: IQM over seeds, {conf} bootstrap CI whiskers "
+                     f"(the range below {stats.MIN_CI_N} seeds)")
         fig.tight_layout()
         path = fig_dir / f"pareto_{slug}.png"
         fig.savefig(path, dpi=110)
@@ -435,7 +469,8 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
                     ax.set_xticks(x, levels)
                 ax.grid(alpha=0.3)
             axes[1].legend(fontsize=7)
-            fig.suptitle(f"{_short(env)}: IQM over seeds, {conf} bootstrap CI bands")
+            fig.suptitle(f"{_short(env)}: IQM over seeds, {conf} bootstrap CI bands (the "
+                         f"range below {stats.MIN_CI_N} seeds)")
             fig.tight_layout()
             path = fig_dir / f"noise_{slug}.png"
             fig.savefig(path, dpi=110)
@@ -451,7 +486,8 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
             draw_curves(axes, curves, colors, confidence=numbers["confidence"], source=source)
             what = "training episodes (moving mean of 10)" if source == "train" else \
                 "periodic evaluations (eval.csv)"
-            fig.suptitle(f"{_short(env)}: {what}, IQM over seeds, {conf} bootstrap band")
+            fig.suptitle(f"{_short(env)}: {what}, IQM over seeds, {conf} bootstrap band "
+                         f"(about the range below {stats.MIN_CI_N} seeds)")
             fig.tight_layout()
             path = fig_dir / f"{key}_{slug}.png"
             fig.savefig(path, dpi=110)

@@ -10,8 +10,16 @@ of the statistical precipice").
 - :func:`probability_of_improvement`: ``P(X > Y)`` for a run ``X`` of one method and ``Y`` of
   another (the Mann-Whitney U statistic over ``n * m``; ties count 1/2), and
   :func:`poi_ci`, its average over tasks with a stratified-bootstrap interval.
+- :func:`permutation_p_value`: the one-sided permutation test of "X is better than Y" on the
+  difference of means (``scipy.stats.permutation_test``, exact over every split for small
+  samples: with 3 runs against 3 the smallest p-value there is is 1/20 = 0.05).
 - :func:`mean_std`: the mean and the population standard deviation (``ddof=0``), the
   ``mean ± std`` most papers (and the LipsNet paper's tables) print.
+
+With fewer than :data:`MIN_CI_N` (5) scores the percentile bootstrap interval of the IQM is the
+range of the scores (a resample made of the smallest score alone, or with it three times in
+four, is more likely than 2.5 %), so :func:`summarize` gives the range ``[min, max]`` and says so
+(``Summary.interval == "range"``): it is not a 95 % confidence interval.
 
     >>> iqm([1, 2, 3, 4, 5, 6, 7, 100])
     4.5
@@ -31,6 +39,8 @@ import numpy as np
 #: Bootstrap resamples; 2000 is the usual minimum for a 95 % percentile interval.
 N_RESAMPLES = 2000
 CONFIDENCE = 0.95
+#: Fewer scores than this: the bootstrap interval of the IQM is their range (module doc).
+MIN_CI_N = 5
 
 
 def _array(x: Any, name: str = "scores") -> np.ndarray:
@@ -174,9 +184,37 @@ def poi_ci(pairs: Sequence[tuple[Sequence[float], Sequence[float]]], *,
     return point, low, high
 
 
+def permutation_p_value(x: Sequence[float], y: Sequence[float], *,
+                        higher_is_better: bool = True, n_resamples: int = 10_000,
+                        seed: int = 0) -> float:
+    """One-sided permutation p-value of "runs of ``x`` are better than runs of ``y``".
+
+    The statistic is ``mean(x) - mean(y)`` (``-`` that with ``higher_is_better=False``); the
+    p-value is the share of the splits of the pooled scores into groups of their sizes whose
+    statistic is at least the observed one (``scipy.stats.permutation_test``, independent
+    samples; exact when there are at most ``n_resamples`` splits, e.g. 20 for 3 against 3).
+    """
+    from scipy.stats import permutation_test
+
+    a, b = _array(x, "x"), _array(y, "y")
+    sign = 1.0 if higher_is_better else -1.0
+
+    def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+        return sign * (np.mean(u, axis=axis) - np.mean(v, axis=axis))
+
+    res = permutation_test((a, b), stat, permutation_type="independent", vectorized=True,
+                           alternative="greater", n_resamples=n_resamples,
+                           rng=np.random.default_rng(seed))
+    return float(res.pvalue)
+
+
 @dataclass(frozen=True)
 class Summary:
-    """Every number the report shows for one cell: n, IQM and its CI, mean and std."""
+    """Every number the report shows for one cell: n, IQM and its interval, mean and std.
+
+    ``interval`` says what ``[ci_low, ci_high]`` is: ``"95 % CI"`` (the percentile bootstrap
+    interval of the IQM) from :data:`MIN_CI_N` scores on, ``"range"`` (``[min, max]``) below.
+    """
 
     n: int
     iqm: float
@@ -184,15 +222,26 @@ class Summary:
     ci_high: float
     mean: float
     std: float
+    interval: str = "95 % CI"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
+def interval_name(n: int, confidence: float = CONFIDENCE) -> str:
+    """What :func:`summarize` gives as the interval of ``n`` scores: a CI, or their range."""
+    return "range" if n < MIN_CI_N else f"{confidence * 100:g} % CI"
+
+
 def summarize(scores: Sequence[float], *, confidence: float = CONFIDENCE,
               n_resamples: int = N_RESAMPLES, seed: int = 0) -> Summary:
-    """IQM with its bootstrap CI and mean ± std of one sample (e.g. one score per seed)."""
+    """IQM with its interval and mean ± std of one sample (e.g. one score per seed): the
+    bootstrap CI from :data:`MIN_CI_N` scores on, the range ``[min, max]`` below (what the
+    bootstrap gives there, labelled as what it is)."""
     a = _array(scores)
-    point, low, high = iqm_ci(a, confidence=confidence, n_resamples=n_resamples, seed=seed)
     mean, std = mean_std(a)
-    return Summary(int(a.size), point, low, high, mean, std)
+    if a.size < MIN_CI_N:
+        return Summary(int(a.size), iqm(a), float(a.min()), float(a.max()), mean, std,
+                       "range")
+    point, low, high = iqm_ci(a, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    return Summary(int(a.size), point, low, high, mean, std, interval_name(a.size, confidence))

@@ -127,6 +127,9 @@ class RunConfig:
         "which periodic evaluation keeps its actor in OUT/best/: highest mean return, lowest "
         "mean fluctuation, or the highest return / (1 + fluctuation)",
         choices=tuple(BEST_CRITERIA)))
+    best_after: float = field(default=0.0, metadata=_cli(
+        "fraction of --total-steps before which no periodic evaluation enters OUT/best/ (the "
+        "original code kept the best after a fifth of its iterations: 0.2)"))
     score_all_steps: bool = field(default=False, metadata=_cli(
         "score the fluctuation over every step, not the setup's window (the paper scored "
         "the first 500 steps of cartpole and reacher)"))
@@ -179,6 +182,8 @@ class RunConfig:
                     and not (value is None and key == "eval_env_kwargs"):
                 raise ValueError(f"--{key.replace('_', '-')} must be a JSON object of gym.make "
                                  f"keyword arguments, got {value!r}")
+        self.best_after = validation.real_in_closed_interval(self.best_after, "--best-after",
+                                                             0.0, 1.0)
         if self.best_criterion not in BEST_CRITERIA:
             raise ValueError(f"--best-criterion must be one of {', '.join(BEST_CRITERIA)}, "
                              f"got {self.best_criterion!r}")
@@ -229,7 +234,7 @@ class RunConfig:
 #: schedule is involved; config.json's ``extensions`` records exactly what it changed.
 RESUME_MUTABLE = frozenset({"total_steps", "checkpoint_every", "eval_episodes", "eval_seed",
                             "log_every", "score_all_steps", "eval_every", "eval_obs_noise",
-                            "eval_env_kwargs", "best_criterion"})
+                            "eval_env_kwargs", "best_criterion", "best_after"})
 #: Fields that are not the run's identity (recorded for information).
 INFORMATIONAL = frozenset({"versions", "training_path", "network", "extensions"})
 
@@ -278,7 +283,8 @@ def _flag(field_name: str) -> str:
 #: The actor options that have their own flag: dest -> flag.
 ACTOR_FLAGS = {"hidden_sizes": "--actor-hidden", "k_hidden_sizes": "--k-hidden",
                "k_init": "--k-init", "penalty": "--penalty", "eps": "--lipsnet-eps",
-               "norm": "--norm", "layer_norms": "--layer-norms"}
+               "norm": "--norm", "layer_norms": "--layer-norms", "init": "--actor-init",
+               "k_init_softplus": "--k-init-softplus"}
 #: Options that are not part of the run's configuration (how to run it).
 PROCESS_KEYS = frozenset({"out", "resume", "overwrite", "threads", "progress", "tensorboard",
                           "track"})

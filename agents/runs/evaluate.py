@@ -386,7 +386,10 @@ class EvalProtocol:
 
     ``obs_noise``: the levels, each a number, ``"paper"`` (the env's paper noise) or
     ``"train"`` (the run's training noise); ``env_kwargs``: the evaluation env's gym.make
-    arguments (None: the run's own, :func:`run_env_kwargs`).
+    arguments (None: the run's own, :func:`run_env_kwargs`). ``extra_env_kwargs``: further
+    scored protocols, name -> gym.make arguments: every level is scored again under each,
+    labelled ``LEVEL @NAME`` (e.g. the double integrator from its training square,
+    ``{"train_space": {"init_low": -1.0, "init_high": 1.0}}``, beside U[-0.5, 0.5]^2).
     """
 
     episodes: int = 10
@@ -395,6 +398,7 @@ class EvalProtocol:
     env_kwargs: dict[str, Any] | None = None
     score_all_steps: bool = False
     imports: tuple[str, ...] = ()
+    extra_env_kwargs: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "episodes", validation.positive_int(self.episodes,
@@ -425,11 +429,27 @@ class EvalProtocol:
             raise ValueError(f"--score-all-steps must be true or false, got "
                              f"{self.score_all_steps!r}")
         object.__setattr__(self, "imports", tuple(self.imports))
+        extra = self.extra_env_kwargs
+        if not isinstance(extra, Mapping) or not all(
+                isinstance(k, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", k) and
+                isinstance(v, Mapping) for k, v in extra.items()):
+            raise ValueError(f"--extra-env-kwargs must map names (letters, digits, _ . -) to "
+                             f"JSON objects of gym.make arguments, got {extra!r}")
+        object.__setattr__(self, "extra_env_kwargs", {k: dict(v) for k, v in extra.items()})
+
+    def cells(self, run: Mapping[str, Any]) -> list[tuple[str, Any, dict[str, Any]]]:
+        """``(label, noise level, gym.make kwargs)`` of every scored cell of a run (its
+        config.json: the training noise of ``train``, its default env kwargs): each level
+        under ``env_kwargs``, then each again under every ``extra_env_kwargs`` set."""
+        base = run_env_kwargs(run) if self.env_kwargs is None else self.env_kwargs
+        sets = [("", base), *((f" @{k}", v) for k, v in self.extra_env_kwargs.items())]
+        return [(label + suffix, noise, dict(kwargs)) for suffix, kwargs in sets
+                for label, noise in (resolve_eval_noise(v, run) for v in self.obs_noise)]
 
     #: table key -> field (a sweep's [eval] keys are agents.evaluate's flags)
     KEYS = {"episodes": "episodes", "obs_noise": "obs_noise", "seed": "seed",
             "env_kwargs": "env_kwargs", "score_all_steps": "score_all_steps",
-            "import": "imports"}
+            "import": "imports", "extra_env_kwargs": "extra_env_kwargs"}
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], where: str = "[eval]") -> EvalProtocol:
@@ -506,18 +526,21 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None, *,
     """
     protocol = EvalProtocol() if protocol is None else protocol
     policy, run = load_policy(run_dir, protocol.imports)
-    levels = [resolve_eval_noise(level, run) for level in protocol.obs_noise]
+    cells = protocol.cells(run)
     env_kwargs = run_env_kwargs(run) if protocol.env_kwargs is None else protocol.env_kwargs
     check_env_kwargs(run["env"], env_kwargs)
-    make_kwargs, slug = env_kwargs, run["env"].split("/")[-1]
+    for name, kwargs in protocol.extra_env_kwargs.items():
+        check_env_kwargs(run["env"], kwargs, f"--extra-env-kwargs {name}")
+    slug = run["env"].split("/")[-1]
     if record_video is not None:
         check_video_folder(record_video)
-        make_kwargs = {**env_kwargs, "render_mode": "rgb_array"}
-        check_env_kwargs(run["env"], make_kwargs, "--record-video (render_mode='rgb_array')")
+        check_env_kwargs(run["env"], {**env_kwargs, "render_mode": "rgb_array"},
+                         "--record-video (render_mode='rgb_array')")
     rows = []
-    for label, level in levels:
+    for label, level, kwargs in cells:
         name = re.sub(r"[^A-Za-z0-9.]+", "-", f"{slug}-noise-{label}").strip("-")
         wrap = None if record_video is None else video_recorder(record_video, name)
+        make_kwargs = kwargs if record_video is None else {**kwargs, "render_mode": "rgb_array"}
         rows.append((label, evaluate_policy(
             policy, run["env"], episodes=protocol.episodes, obs_noise=level,
             seed=protocol.seed, make_kwargs=make_kwargs, methods=policy.methods,
@@ -530,10 +553,13 @@ def evaluate_run(run_dir: str | Path, protocol: EvalProtocol | None = None, *,
     title = (f"{run['env']}  actor={actor}  methods={methods}  {protocol.episodes} "
              f"episodes  seeds {protocol.seed}..{protocol.seed + protocol.episodes - 1}"
              + (f"  env kwargs {json.dumps(env_kwargs)}" if env_kwargs else "")
+             + "".join(f"  @{k}: env kwargs {json.dumps(v)}"
+                       for k, v in protocol.extra_env_kwargs.items())
              + f"\n{source.describe() + '; ' if source else ''}{scoring}")
     payload = {"run_dir": str(run_dir), "env": run["env"], "actor": run["actor"],
                "network": network, "methods": run.get("methods", []), "episodes": protocol.episodes,
-               "seed": protocol.seed, "env_kwargs": env_kwargs or {}, "scoring": scoring,
+               "seed": protocol.seed, "env_kwargs": env_kwargs or {},
+               "extra_env_kwargs": protocol.extra_env_kwargs, "scoring": scoring,
                "score_all_steps": protocol.score_all_steps,
                **(source.to_dict() if source else {}),
                "results": {label: r.to_dict() for label, r in rows}}

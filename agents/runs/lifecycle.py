@@ -398,7 +398,8 @@ class Run:
                   "fluctuation_mean": result.fluctuation_mean,
                   "fluctuation_std": result.fluctuation_std, "episodes": len(result.returns)}
         value = BEST_CRITERIA[run.best_criterion](result.return_mean, result.fluctuation_mean)
-        is_best = math.isfinite(value) and (self.best is None or value > self.best["value"])
+        is_best = a.global_step >= run.best_after * run.total_steps and math.isfinite(value) \
+            and (self.best is None or value > self.best["value"])  # after --best-after only
         if is_best:
             self.best = {"step": a.global_step, "value": value,
                          "criterion": run.best_criterion}

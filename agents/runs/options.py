@@ -1,18 +1,16 @@
 """The options of a training run, once: the command line's flags, a sweep's ``[train]`` keys and
 a ``--config`` file's keys are the same names with the same types.
 
-Every option has a **key** (the flag without ``--``, ``_`` for ``-``: ``random_steps`` is
-``--random-steps``, ``actor_hidden`` is ``--actor-hidden``) and a **dest**, the name
-:func:`agents.runs.config.resolve_options` reads (the :class:`~agents.runs.config.RunConfig`
-field, the algorithm config field, or the actor option). :func:`option_table` is built from the
-fields of :class:`~agents.runs.config.RunConfig` (those with ``cli`` metadata), of every
-algorithm config in :data:`agents.algorithms.ALGORITHMS`, and from the actor options below.
+Every option has a **key** (the flag without ``--``, ``_`` for ``-``: ``actor_hidden`` is
+``--actor-hidden``) and a **dest**, the name :func:`agents.runs.config.resolve_options` reads
+(the RunConfig field, the algorithm config field, or the actor option). :func:`option_table`
+is built from the fields of RunConfig (those with ``cli`` metadata), of every algorithm config
+in :data:`agents.algorithms.ALGORITHMS`, and from the actor options below.
 
-Two readers use it: :func:`add_run_arguments` (argparse, for ``python -m agents.train``) and
-:func:`options_from_mapping` (a TOML table or a JSON object: a sweep's ``[train]`` table, a
-``--config`` file, a run's ``config.json``), which check each value's type and name the key on
-error. Both give the same canonical values, so a table copied from a config.json works in a
-sweep spec and the other way round.
+Two readers use it, with the same canonical values: :func:`add_run_arguments` (argparse, for
+``python -m agents.train``) and :func:`options_from_mapping` (a TOML table or a JSON object: a
+sweep's ``[train]``, a ``--config`` file, a config.json; each value's type checked, the key
+named on error), so a table copied from a config.json works in a sweep spec and back.
 """
 
 from __future__ import annotations
@@ -126,11 +124,11 @@ ALGO_HELP = {
     "k_lr": "LipsNet K(x) learning rate (eta_k)", "critic_lr": "critic learning rate",
     "critic_hidden_sizes": "critic (td3) / value network (infadp, spil) hidden layer widths",
     "prediction_steps": "model rollout length n",
-    "rollout_obs": "what the policy sees at the first model step: the stored (noisy) "
-                   "observation or the clean one",
+    "rollout_obs": "what the policy sees at the first model step: stored (noisy) or clean",
     "rollout_clip": "clip the action inside model rollouts (--no-rollout-clip: the actor's "
                     "unclipped output drives the model, as in the original's vehicle model)",
     "alternate_updates": "value and policy steps on alternate updates (the original code)",
+    "reward_scale": "factor of the model rewards in the losses (the original code: 0.1)",
     "chance_threshold": "required probability p* of a fully safe rollout",
     "kp": "PI multiplier: proportional gain", "ki": "PI multiplier: integral gain",
     "kd": "PI multiplier: derivative gain",
@@ -142,8 +140,7 @@ ALGO_HELP = {
         "smooth safety indicator: m2 = factor * m1 / (1 + m1)",
     "indicator_tau": "smooth safety indicator: temperature",
     "policy_bootstrap": "add w_r gamma^n V'(x_n) to the policy objective",
-    "lr_schedule": "learning rates: constant, or linear from each configured rate down to "
-                   "lr_final_fraction of it over --total-steps",
+    "lr_schedule": "learning rates: constant, or linear down to lr_final_fraction of each",
     "lr_final_fraction": "with --lr-schedule linear: the last update's rate over the first",
 }
 #: Choices of string-valued algorithm fields.
@@ -157,6 +154,10 @@ ACTOR_OPTIONS = (
     Option("penalty", "penalty", "float", "LipsNet: weight lambda of mean(K(x)^2)", "actor",
            aliases=("lambda",)),
     Option("lipsnet_eps", "eps", "float", "LipsNet: eps (1e-4)", "actor"),
+    Option("actor_init", "init", "str", "-env LipsNets: weight init (original: the original "
+           "code's kaiming / xavier normal)", "actor", choices=("default", "original")),
+    Option("k_init_softplus", "k_init_softplus", "bool",
+           "lipsnet-g-env: K starts at softplus(k_init), as the original code's", "actor"),
     Option("norm", "norm", "str", "LipsNet: norm of the Jacobian (fro)", "actor",
            choices=("fro", "spectral")),
     Option("layer_norms", "layer_norms", "floats",

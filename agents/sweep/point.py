@@ -4,7 +4,9 @@ A point is trained with :func:`agents.runs.train_run` (or continued with
 :func:`agents.runs.resume_run` from its checkpoint) and scored with
 :func:`agents.runs.evaluate_run` under the sweep's protocol: the same functions the command
 lines call, so a sweep point and ``python -m agents.train`` / ``agents.evaluate`` with the
-same options give the same files.
+same options give the same files. A run with periodic evaluations (``eval_every``) has its
+best one's actor in ``best/`` (from ``best_after`` on): it is scored under the same protocol
+too, beside the final policy (``sweep_eval.json``'s ``best``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, atomic_json_save, load_file
-from agents.runs.lifecycle import RUN_FILES, resume_run, train_run
+from agents.runs.lifecycle import BEST_DIR, RUN_FILES, resume_run, train_run
 from agents.sweep.spec import Point, eval_protocol, point_options, run_config
 from agents.sweep.state import (
     ERROR_FILE,
@@ -170,9 +172,15 @@ def _run_locked(task: Mapping[str, Any], run_dir: Path) -> dict[str, Any]:
             from agents.runs.evaluate import evaluate_run, format_table
 
             t0 = time.time()
-            evaluation = evaluate_run(run_dir, eval_protocol(point["eval"]))
+            protocol = eval_protocol(point["eval"])
+            evaluation = evaluate_run(run_dir, protocol)
             print(format_table(evaluation.rows, evaluation.title))
             result = dict(evaluation.payload)
+            if (run_dir / BEST_DIR / POLICY_NAME).is_file():  # periodic evaluations' best
+                best = evaluate_run(run_dir / BEST_DIR, protocol)
+                print(format_table(best.rows, best.title))
+                result["best"] = {"step": best.payload.get("step"),
+                                  "results": best.payload["results"]}
             result.update(protocol=point["eval"], point=point["name"], label=point["label"],
                           train_seed=point["seed"])
             result["run_dir"] = run_dir.name

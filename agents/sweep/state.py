@@ -113,12 +113,11 @@ def _no_constant(name: str) -> Any:
 def expected_noise_labels(point: dict[str, Any]) -> list[str] | None:
     """The result labels a point's protocol gives (``"0"``, ``"train (0.1)"``...), or None if
     they cannot be worked out here (then only their number is checked)."""
-    from agents.runs.evaluate import resolve_eval_noise
+    from agents.runs.evaluate import EvalProtocol
 
-    levels = point["eval"].get("obs_noise", ["train"])
     try:
-        return [resolve_eval_noise(level, _options(point))[0] for level in levels]
-    except (ValueError, TypeError):
+        return [c[0] for c in EvalProtocol.from_mapping(point["eval"]).cells(_options(point))]
+    except (ValueError, TypeError, AttributeError):
         return None
 
 
@@ -164,7 +163,9 @@ def point_results(run_dir: Path, point: dict[str, Any]) -> dict[str, Any] | str:
     if not isinstance(results, dict) or not results:
         return f"malformed: {eval_path} has no results"
     labels = expected_noise_labels(point)
-    levels = len(point["eval"].get("obs_noise", ["train"]))
+    extra = point["eval"].get("extra_env_kwargs")
+    levels = len(point["eval"].get("obs_noise", ["train"])) * (
+        1 + (len(extra) if isinstance(extra, dict) else 0))
     if (labels is not None and sorted(results) != sorted(labels)) or len(results) != levels:
         return (f"malformed: {eval_path} has noise levels {sorted(results)}, the protocol "
                 f"{labels if labels is not None else levels}")
