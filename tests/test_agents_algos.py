@@ -82,8 +82,8 @@ def test_model_based_run_trains_and_evaluates(algo: str, env: str, actor: str, a
     agent = agent_cls(make_env(env), actor, config["actor_options"], run.algo_config, seed=0)
     agent.load_state_dict(ckpt["agent"])
     obs = np.random.default_rng(0).uniform(-1, 1, (20, agent.obs_dim)).astype(np.float32)
-    for o in obs:
-        np.testing.assert_allclose(policy(o), agent.predict(o), rtol=1e-6, atol=1e-7)
+    for o in obs:  # float32 networks: 1e-6 in the env's units (5 N bound, 0.4 rad)
+        np.testing.assert_allclose(policy(o), agent.predict(o), rtol=1e-6, atol=1e-6)
     space = agent.action_space
     assert all(np.all((space.low <= policy(o)) & (policy(o) <= space.high)) for o in obs)
 

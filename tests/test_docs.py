@@ -300,3 +300,34 @@ def test_time_limit_is_cpu_time_with_a_wall_clock_backstop(
     with (pytest.raises(TimeoutError, match=r"hung ran longer than 0.2 s \(wall clock"),
           _time_limit(0.1, "hung")):
         time.sleep(30)
+
+
+def _tables(text: str) -> list[list[list[str]]]:
+    """The Markdown tables of ``text``, each as rows of stripped cells (header first)."""
+    tables, rows = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            if not re.fullmatch(r"\|(\s*:?-+:?\s*\|)+", line.strip()):
+                rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif rows:
+            tables.append(rows)
+            rows = []
+    return tables
+
+
+def test_no_page_prints_a_95_percent_ci_over_fewer_than_five_values() -> None:
+    """Below 5 scores the bootstrap interval of the IQM is their range: a table whose header
+    says "95 % CI" may not have a count column (n, runs, seeds) below 5."""
+    bad = []
+    for path in [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]:
+        for table in _tables(path.read_text()):
+            head = table[0]
+            if not any("95 % CI" in h for h in head):
+                continue
+            counts = [i for i, h in enumerate(head) if h in ("n", "runs", "seeds")]
+            for row in table[1:]:
+                small = [row[i] for i in counts if i < len(row) and row[i].isdigit()
+                         and int(row[i]) < 5]
+                if small and not any("range" in h for h in head):
+                    bad.append(f"{path.relative_to(REPO)}: {' | '.join(row[:3])}")
+    assert not bad, "\n".join(bad)

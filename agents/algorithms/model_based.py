@@ -202,7 +202,8 @@ class EnvUnitLipsNet(nn.Module):
     ``a_env = clip(K(x) f(x) / (||J_f(x)|| + eps), low, high)``, returned in the actors'
     normalised units ``(a_env - mid) / half``. Clipping is 1-Lipschitz, so K bounds the action
     in the env's units, and K_init, K's learning rate and lambda mean what they mean in the
-    paper (whose code ran LipsNet with ``squash_action=False`` and clipped in the model). The
+    paper (whose code ran LipsNet with ``squash_action=False``; its published vehicle model
+    applies that output unclipped: ``rollout_clip``). The
     bounds are buffers (saved with the weights): the agents set them from the env with
     :meth:`set_action_bounds`; the default ``[-1, 1]`` is the normalised range.
     """

@@ -240,7 +240,7 @@ def summarize(scores: Sequence[float], *, confidence: float = CONFIDENCE,
     bootstrap gives there, labelled as what it is)."""
     a = _array(scores)
     mean, std = mean_std(a)
-    if a.size < MIN_CI_N:
+    if 2 <= a.size < MIN_CI_N:  # one score: no interval (NaN, from iqm_ci)
         return Summary(int(a.size), iqm(a), float(a.min()), float(a.max()), mean, std,
                        "range")
     point, low, high = iqm_ci(a, confidence=confidence, n_resamples=n_resamples, seed=seed)
