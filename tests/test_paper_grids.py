@@ -45,20 +45,26 @@ def test_paper_4_1_specs_are_table_9_with_the_presets(name: str, train_noise: fl
     assert (table_9.batch_size, table_9.gamma, table_9.tau, table_9.train_freq,
             table_9.prediction_steps, table_9.actor_lr, table_9.critic_lr) == \
         (64, 0.99, 0.2, 8, 1, 3e-5, 8e-5)
+    # where table 9 is silent, the original implementation's values (the env's table)
+    original = {**table_9.to_dict(), "reward_scale": 0.1, "alternate_updates": True}
     for p in s.points[:4]:
         run = resolved(p)
-        assert run.algo == "infadp" and run.algo_config.to_dict() == table_9.to_dict()
-        assert run.obs_noise == train_noise and run.total_steps == 200_000
+        assert run.algo == "infadp" and run.algo_config.to_dict() == original
+        assert run.obs_noise == train_noise and run.total_steps == 2_800_000
+        assert (run.eval_every, run.best_after, run.eval_seed) == (50_000, 0.2, 20_000)
         opts = run.actor_options
         if p.axes["actor"].startswith("lipsnet"):
             assert (opts["k_init"], opts["penalty"], opts["eps"]) == (1.0, 0.1, 1e-4)
+            assert opts["init"] == "original"
         if p.axes["actor"] == "mlp-sn":
             assert opts["layer_norms"] == 1.0
     # the actor presets are not repeated in the spec
     spec = tomllib.loads((SPECS / f"{name}.toml").read_text())
     assert not {"k_init", "penalty", "layer_norms"} & set(spec["train"])
     assert spec["eval"] == {"episodes": 30, "obs_noise": [0.01, 0.05, 0.1, 0.2, 0.3],
-                            "seed": 10000, "env_kwargs": {"init_low": -0.5, "init_high": 0.5}}
+                            "seed": 10000, "env_kwargs": {"init_low": -0.5, "init_high": 0.5},
+                            "extra_env_kwargs": {"train_space": {"init_low": -1.0,
+                                                                 "init_high": 1.0}}}
 
 
 def test_paper_4_2_spec_is_table_10_with_the_presets() -> None:
