@@ -255,6 +255,7 @@ def test_permutation_p_value_by_hand_and_against_scipy() -> None:
     assert stats.permutation_p_value([3, 4, 5], [0, 1, 2]) == pytest.approx(0.05)
     assert stats.permutation_p_value([3, 4, 5], [0, 1, 2], higher_is_better=False) == 1.0
     assert stats.permutation_p_value([1, 3], [0, 2]) == pytest.approx(1 / 3)
+    assert math.isnan(stats.permutation_p_value([1.0], [0.0, 2.0]))  # one score: no test
     assert stats.permutation_p_value([0.1, 0.2], [0.3, 0.4],
                                      higher_is_better=False) == pytest.approx(1 / 6)
     from scipy.stats import permutation_test

@@ -234,7 +234,8 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
     n_points = sum(len(v) for v in data.run_dirs.values())
     seeds = sorted({len(v) for v in data.run_dirs.values()})
     per = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
-    lines.append(f"{n_points} runs: {len(data.rows)} methods x {len(data.envs)} env(s) x {per} "
+    methods = [r for r in data.rows if r not in {best_row(q) for q in data.rows}]
+    lines.append(f"{n_points} runs: {len(methods)} methods x {len(data.envs)} env(s) x {per} "
                  f"seed{'s' if seeds != [1] else ''}; baseline: "
                  f"{numbers['baseline'] or 'none'}.")
     if data.missing:
@@ -305,7 +306,8 @@ def markdown(data: SweepData, numbers: dict[str, Any], figures: dict[str, list[s
                         continue
                     ci = f" [{p['ci_low']:.2f}, {p['ci_high']:.2f}]" \
                         if math.isfinite(p["ci_low"]) else ""
-                    pv = f", p {p['p_value']:.3g}" if "p_value" in p else ""
+                    pv = f", p {p['p_value']:.3g}" if math.isfinite(p.get("p_value", math.nan)) \
+                        else ""
                     cells_.append(f"{p['poi']:.2f}{ci}{pv}")
                 lines.append(f"| {r} | " + " | ".join(cells_) + " |")
             lines += ["", f"*P(X {sign} Y): the probability that a run X of the method has a "

@@ -193,10 +193,13 @@ def permutation_p_value(x: Sequence[float], y: Sequence[float], *,
     p-value is the share of the splits of the pooled scores into groups of their sizes whose
     statistic is at least the observed one (``scipy.stats.permutation_test``, independent
     samples; exact when there are at most ``n_resamples`` splits, e.g. 20 for 3 against 3).
+    NaN when either sample has a single score (no test).
     """
     from scipy.stats import permutation_test
 
     a, b = _array(x, "x"), _array(y, "y")
+    if min(a.size, b.size) < 2:
+        return math.nan
     sign = 1.0 if higher_is_better else -1.0
 
     def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -229,8 +232,9 @@ class Summary:
 
 
 def interval_name(n: int, confidence: float = CONFIDENCE) -> str:
-    """What :func:`summarize` gives as the interval of ``n`` scores: a CI, or their range."""
-    return "range" if n < MIN_CI_N else f"{confidence * 100:g} % CI"
+    """What :func:`summarize` gives as the interval of ``n`` scores: a CI, their range, or
+    none (one score)."""
+    return "none" if n < 2 else "range" if n < MIN_CI_N else f"{confidence * 100:g} % CI"
 
 
 def summarize(scores: Sequence[float], *, confidence: float = CONFIDENCE,
@@ -242,6 +246,6 @@ def summarize(scores: Sequence[float], *, confidence: float = CONFIDENCE,
     mean, std = mean_std(a)
     if 2 <= a.size < MIN_CI_N:  # one score: no interval (NaN, from iqm_ci)
         return Summary(int(a.size), iqm(a), float(a.min()), float(a.max()), mean, std,
-                       "range")
+                       interval_name(int(a.size), confidence))
     point, low, high = iqm_ci(a, confidence=confidence, n_resamples=n_resamples, seed=seed)
     return Summary(int(a.size), point, low, high, mean, std, interval_name(a.size, confidence))
