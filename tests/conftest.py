@@ -4,10 +4,15 @@ process runs whichever tests it is given)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 import torch
+
+# MuJoCo renders headless through EGL (the video tests); set before any test imports MuJoCo,
+# so that the README's test command needs no environment variable.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @pytest.fixture(autouse=True)

@@ -24,13 +24,11 @@ import math
 import re
 import secrets
 import shutil
-import signal
 import sys
 import time
 import warnings
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -82,6 +80,7 @@ from agents.runs.logger import (
     check_logs,
     check_track,
 )
+from agents.runs.signals import Aborted, StopFlag
 
 __all__ = ["RunFailed", "RunResult", "resume_run", "train_run"]
 
@@ -141,41 +140,6 @@ def training_path(actor: torch.nn.Module) -> str:
     import lipsnet
 
     return str(lipsnet.training_path(actor))
-
-
-class Aborted(BaseException):
-    """A second SIGINT / SIGTERM: stop at once, without the checkpoint the first one asked for
-    (a BaseException, like KeyboardInterrupt, so that no handler of errors swallows it)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-class StopFlag:
-    """SIGINT / SIGTERM request a stop at the next iteration boundary; a second one aborts."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.signum is not None:
-            raise Aborted(signum)
-        self.signum = signum
-
-    @contextmanager
-    def installed(self) -> Iterator[StopFlag]:
-        old: dict[int, Any] = {}
-        try:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                old[sig] = signal.signal(sig, self._handler)
-        except ValueError:  # not the main thread: no handlers, no graceful stop
-            pass
-        try:
-            yield self
-        finally:
-            for sig, handler in old.items():
-                signal.signal(sig, handler)
 
 
 def check_run_env_kwargs(run: RunConfig) -> None:

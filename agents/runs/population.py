@@ -36,10 +36,11 @@ from agents.runs.checkpoint import (
     load_file,
 )
 from agents.runs.config import RunConfig, identity
-from agents.runs.lifecycle import Echo, Run, RunResult, StopFlag
+from agents.runs.lifecycle import Echo, Run, RunResult
 from agents.runs.logger import check_track
+from agents.runs.signals import StopFlag
 
-__all__ = ["check_population", "resume_population", "train_population"]
+__all__ = ["check_population", "resumable_together", "resume_population", "train_population"]
 
 
 def check_population(configs: Sequence[RunConfig]) -> None:
@@ -111,6 +112,15 @@ def resume_population(outs: Sequence[str | Path], overrides: Mapping[str, Any] |
     check_population([r.run for r in runs])
     return _train(runs, progress=progress, tensorboard=tensorboard, threads=threads,
                   echo=echo, track=track)
+
+
+def resumable_together(outs: Sequence[str | Path]) -> bool:
+    """Whether the runs in ``outs`` can continue as one population: each holds a checkpoint
+    of the last step all of them reached (true for runs that trained as one population; runs
+    trained apart may be at steps no checkpoint of the others has)."""
+    steps = [_checkpoint_steps(Path(o)) for o in outs]
+    common = min(s[0] for s in steps)
+    return common > 0 and all(common in s for s in steps)
 
 
 def _checkpoint_steps(run_dir: Path) -> list[int]:

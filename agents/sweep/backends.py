@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from agents.sweep.point import run_point
+from agents.sweep.point import run_task
 from agents.sweep.spec import SpecError
 
 __all__ = ["LocalBackend", "RayBackend"]
@@ -59,7 +59,7 @@ def _worker_loop(conn: Any, parent: int | None = None) -> None:
             return
         if task is None:
             return
-        result = run_point(task)
+        result = run_task(task)
         try:
             conn.send(result)
         except (BrokenPipeError, EOFError, OSError):  # the driver is gone
@@ -67,7 +67,7 @@ def _worker_loop(conn: Any, parent: int | None = None) -> None:
 
 
 class LocalBackend:
-    """A pool of spawned worker processes, one point at a time each, one torch thread each.
+    """A pool of spawned worker processes, one task (a point or a population) at a time each.
 
     A worker that dies (a crash, the OOM killer) fails its point only: a new one replaces it.
     """
@@ -95,7 +95,7 @@ class LocalBackend:
         worker.conn.send(dict(task))
         worker.task = index
 
-    def wait(self, timeout: float) -> list[tuple[int, dict[str, Any]]]:
+    def wait(self, timeout: float) -> list[tuple[int, Any]]:
         from multiprocessing.connection import wait
 
         busy = [w for w in self.workers if w.task is not None]
@@ -139,8 +139,8 @@ class LocalBackend:
         self.workers = []
 
 
-def _ray_run_point(task: Mapping[str, Any]) -> dict[str, Any]:
-    return run_point(task)
+def _ray_run_task(task: Mapping[str, Any]) -> list[dict[str, Any]]:
+    return run_task(task)
 
 
 class RayBackend:
@@ -165,7 +165,7 @@ class RayBackend:
             else:
                 ray.init(num_cpus=workers, **kwargs)
             self.own = True
-        self.remote = ray.remote(_ray_run_point).options(num_cpus=cpus, num_gpus=gpus,
+        self.remote = ray.remote(_ray_run_task).options(num_cpus=cpus, num_gpus=gpus,
                                                           max_retries=0)
         self.refs: dict[Any, int] = {}
 
@@ -175,7 +175,7 @@ class RayBackend:
     def submit(self, index: int, task: Mapping[str, Any]) -> None:
         self.refs[self.remote.remote(dict(task))] = index
 
-    def wait(self, timeout: float) -> list[tuple[int, dict[str, Any]]]:
+    def wait(self, timeout: float) -> list[tuple[int, Any]]:
         if not self.refs:
             time.sleep(timeout)
             return []

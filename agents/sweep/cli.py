@@ -21,6 +21,7 @@ from pathlib import Path
 from agents.runs.files import inside
 from agents.runs.options import command_line
 from agents.sweep.driver import plan, run_sweep
+from agents.sweep.groups import population_groups
 from agents.sweep.spec import Point, SpecError, Sweep, load_spec, point_options
 from agents.sweep.state import ERROR_FILE, read_status
 
@@ -46,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CPUs per point (spec [resources] cpus, else 1)")
     p.add_argument("--gpus-per-task", type=float, default=None,
                    help="Ray: GPUs per point (spec [resources] gpus, else 0)")
+    p.add_argument("--population-size", type=int, default=None,
+                   help="train the points of one configuration that differ only in seed (and "
+                        "learning rates, noise levels) as populations of up to N in one "
+                        "process (spec population_size, else 1: every point alone)")
     p.add_argument("--retry-failed", action="store_true", help="rerun failed points too")
     p.add_argument("--dry-run", action="store_true", help="print the grid, run nothing")
     p.add_argument("--no-progress", dest="progress", action="store_false",
@@ -53,18 +58,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def format_plan(sweep: Sweep, sweep_dir: Path, rows: list[tuple[Point, str]]) -> str:
-    """The ``--dry-run`` listing: the grid, its size, what a run would do with each point."""
+def format_plan(sweep: Sweep, sweep_dir: Path, rows: list[tuple[Point, str]],
+                population_size: int = 1) -> str:
+    """The ``--dry-run`` listing: the grid, its size, what a run would do with each point
+    (and, with populations, which points train together: ``pop 3`` is the population whose
+    first point is point 3)."""
     sizes = " x ".join(f"{len(v)} {k}" for k, v in sweep.axes.items())
     counts = {s: sum(1 for _, t in rows if t == s) for s in
               ("new", "resume", "evaluate", "retry", "failed", "done")}
     lines = [f"sweep {sweep.name}: {len(rows)} points ({sizes}) in {sweep_dir}",
              "  " + ", ".join(f"{n} {s}" for s, n in counts.items() if n)]
     lines += [f"  {note}" for note in sweep.merged]
+    pop: dict[int, str] = {}
+    if population_size > 1:
+        training = [(p, s) for p, s in rows if s in ("new", "resume")]
+        groups = population_groups(training, population_size)
+        pop = {p.index: f"pop {g[0].index}" for g in groups if len(g) > 1 for p in g}
+        lines.append(f"  populations of up to {population_size}: {len(training)} points to "
+                     f"train as {len(groups)} tasks "
+                     f"({sum(len(g) > 1 for g in groups)} of them populations)")
     width = max(len(p.name) for p, _ in rows)
     for p, state in rows:
         lines.append(f"  {p.index:>4}  {state:<8}  {p.name:<{width}}  "
-                     f"{p.total_steps} steps")
+                     f"{p.total_steps} steps  {pop.get(p.index, '')}".rstrip())
     lines.append("each point trains like  python -m agents.train " +
                  command_line(point_options(rows[0][0].options)) + " ...")
     return "\n".join(lines)
@@ -82,6 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 inside(sweep_dir.parent, sweep_dir.name, "name")
             except ValueError as exc:
                 raise SpecError(str(exc)) from None
+        if args.population_size is not None and args.population_size < 1:
+            raise SpecError(f"--population-size must be >= 1, got {args.population_size}")
         if args.workers is not None and args.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {args.workers}")
         for name in ("cpus_per_task", "gpus_per_task"):
@@ -95,14 +113,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise SpecError("--backend ray needs Ray: pip install 'smoothgym[ray]'") \
                     from None
         if args.dry_run:
+            size = args.population_size or sweep.population_size
             print(format_plan(sweep, sweep_dir, plan(sweep, sweep_dir,
-                                                     retry_failed=args.retry_failed)))
+                                                     retry_failed=args.retry_failed), size))
             return 0
         t0 = time.perf_counter()
         outcome = run_sweep(sweep, sweep_dir, backend=args.backend, workers=args.workers,
                             address=args.address, retry_failed=args.retry_failed,
                             progress=args.progress, cpus=args.cpus_per_task,
-                            gpus=args.gpus_per_task)
+                            gpus=args.gpus_per_task, population_size=args.population_size)
     except SpecError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     minutes = (time.perf_counter() - t0) / 60

@@ -44,7 +44,8 @@ from smoothgym import validation
 
 __all__ = ["EVAL_DEFAULTS", "Point", "SpecError", "Sweep", "expand", "load_spec", "point_key"]
 
-SPEC_SECTIONS = ("name", "description", "baseline", "grid", "train", "eval", "resources")
+SPEC_SECTIONS = ("name", "description", "baseline", "population_size", "grid", "train", "eval",
+                 "resources")
 #: Axes shown without their key in a row label ("mlp", not "actor=mlp").
 PLAIN_AXES = ("algo", "actor", "method", "variant")
 #: Row labels do not include these axes: env is a column, seed is what the statistics are over.
@@ -101,10 +102,14 @@ class Sweep:
     spec_path: Path | None = None
     spec_text: str = ""
     merged: list[str] = field(default_factory=list)  # grid combinations that were one point
+    #: Points of one configuration that differ only in seed (and member fields) train as
+    #: populations of up to this many (1: every point alone; see agents.sweep.groups).
+    population_size: int = 1
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "description": self.description, "baseline": self.baseline,
                 "axes": self.axes, "resources": self.resources,
+                "population_size": self.population_size,
                 "spec": None if self.spec_path is None else str(self.spec_path),
                 "points": [p.to_dict() for p in self.points]}
 
@@ -195,8 +200,12 @@ def expand(spec: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
         raise SpecError(f"baseline {baseline!r} is not a row of the grid; rows: {labels}")
     if baseline is None and "mlp" in labels:
         baseline = "mlp"
+    try:
+        size = validation.positive_int(spec.get("population_size", 1), "population_size")
+    except (ValueError, TypeError) as exc:
+        raise SpecError(str(exc)) from None
     return Sweep(sweep_name, str(spec.get("description", "")),
-                 baseline, axes, resources, points, merged=merged)
+                 baseline, axes, resources, points, merged=merged, population_size=size)
 
 
 def _table(spec: Mapping[str, Any], key: str) -> dict[str, Any]:
