@@ -141,6 +141,9 @@ def test_a_sweep_trains_populations_and_resumes_them_after_a_kill(tmp_path: Path
         status = sweep.read_status(out / name)
         assert status["population"] == names[:2] and status["action"] == "resume"
         assert status["attempts"] == 2
+    log = (out / names[0] / "sweep.log").read_text()  # the population's one log
+    assert all(f"attempt 2 of {n}: resume" in log for n in names[:2])
+    assert f"its log is ../{names[0]}/sweep.log" in (out / names[1] / "sweep.log").read_text()
     assert "population" not in sweep.read_status(out / names[2])
     configs = [make_run_config({**TRAIN, "seed": s, "eval_episodes": 0}) for s in (0, 1, 2)]
     reference = [tmp_path / "ref" / f"s{s}" for s in (0, 1, 2)]

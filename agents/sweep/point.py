@@ -182,7 +182,9 @@ def _start(task: Mapping[str, Any], run_dir: Path, started: float,
     set_status(run_dir, "running", attempts=attempts, action=action, started=started,
                pid=os.getpid(), host=os.uname().nodename, error=None, **extra)
     (run_dir / ERROR_FILE).unlink(missing_ok=True)
-    print(f"\n== {time.strftime('%Y-%m-%d %H:%M:%S')} attempt {attempts}: {action}", flush=True)
+    who = f" of {point['name']}" if extra.get("population") else ""
+    print(f"\n== {time.strftime('%Y-%m-%d %H:%M:%S')} attempt {attempts}{who}: {action}",
+          flush=True)
     return action
 
 
