@@ -1,0 +1,425 @@
+"""A training run in a directory, from Python: :func:`train_run` starts one, :func:`resume_run`
+continues one exactly where its last checkpoint left it.
+
+    >>> from agents.runs import make_run_config, train_run
+    >>> config = make_run_config({"env": "SmoothGym/DoubleIntegrator-v0", "total_steps": 300,
+    ...                           "random_steps": 100, "eval_episodes": 1})
+    >>> result = train_run(config, "runs/doctest-di", overwrite=True, progress=False,
+    ...                    tensorboard=False)  # doctest: +SKIP
+    >>> result.step, result.evaluation.episodes  # doctest: +SKIP
+    (300, 1)
+
+A run directory holds ``config.json`` (the resolved :class:`~agents.runs.config.RunConfig`),
+``progress.csv`` (one row per finished episode), ``tb/`` (TensorBoard), ``checkpoint.pt`` +
+``policy.pt`` (periodic and final, atomic), ``eval.csv`` and ``best/`` (periodic evaluations)
+and ``evaluation.json`` (the final deterministic evaluation). SIGINT / SIGTERM finish the
+current iteration, checkpoint and return (``RunResult.stopped_by``); a second one aborts.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import signal
+import sys
+import time
+import warnings
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.algorithms import ALGORITHMS
+from agents.algorithms.envs import describe_scoring, make_env
+from agents.methods.registry import build_methods
+from agents.runs.checkpoint import (
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    FORMAT_VERSION,
+    POLICY_FORMAT,
+    POLICY_NAME,
+    PREVIOUS_CHECKPOINT_NAME,
+    atomic_json_save,
+    atomic_torch_save,
+    load_checkpoint,
+    read_json,
+    save_checkpoint,
+)
+from agents.runs.config import (
+    BEST_CRITERIA,
+    RESUME_MUTABLE,
+    RunConfig,
+    check_resume_options,
+    identity,
+    versions,
+)
+from agents.runs.evaluate import (
+    EvalResult,
+    check_env_kwargs,
+    evaluate_policy,
+    load_policy,
+    noise_label,
+)
+from agents.runs.files import check_output_dir, write_json_safely
+from agents.runs.logger import EVAL_CSV_NAME, PROGRESS_NAME, TB_DIR, RunLogger
+
+__all__ = ["RunResult", "resume_run", "train_run"]
+
+EVAL_NAME = "evaluation.json"
+BEST_DIR = "best"  # the best periodic evaluation's actor: OUT/best/policy.pt
+RUN_FILES = (CONFIG_NAME, CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, POLICY_NAME, PROGRESS_NAME,
+             EVAL_CSV_NAME, TB_DIR, EVAL_NAME, BEST_DIR)
+
+Echo = Callable[[str], None]
+
+
+@dataclass
+class RunResult:
+    """What :func:`train_run` / :func:`resume_run` did.
+
+    ``stopped_by``: the signal that stopped training early (a checkpoint was written; resume
+    continues), else None. ``evaluation``: the final deterministic evaluation at the training
+    noise (None when the run has no evaluation episodes or was stopped), written to
+    ``evaluation_path``.
+    """
+
+    run_dir: Path
+    config: RunConfig
+    step: int
+    stopped_by: int | None
+    evaluation: EvalResult | None = None
+    evaluation_path: Path | None = None
+    minutes: float = 0.0
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    """Whether the run saved a checkpoint (the current one or the previous good one)."""
+    return any((run_dir / n).exists() for n in (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME))
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.-]+", "-", text).strip("-")
+
+
+def training_path(actor: torch.nn.Module) -> str:
+    """The path LipsNet trains through in ``actor``: ``"cpp"`` or ``"autograd"`` (see lipsnet).
+
+    Runs are bit-identical within one path, not across the two: config.json records it and a
+    resume warns when it changes.
+    """
+    import lipsnet
+
+    return str(lipsnet.training_path(actor))
+
+
+class StopFlag:
+    """SIGINT / SIGTERM request a stop at the next iteration boundary; a second one aborts."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @contextmanager
+    def installed(self) -> Iterator[StopFlag]:
+        old: dict[int, Any] = {}
+        try:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, self._handler)
+        except ValueError:  # not the main thread: no handlers, no graceful stop
+            pass
+        try:
+            yield self
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+
+
+def check_run_env_kwargs(run: RunConfig) -> None:
+    """ValueError naming the flag unless the run's env takes its training and evaluation kwargs."""
+    check_env_kwargs(run.env, run.env_kwargs, "--env-kwargs")
+    if run.eval_env_kwargs is not None:
+        check_env_kwargs(run.env, run.eval_env_kwargs, "--eval-env-kwargs")
+
+
+def make_agent(run: RunConfig) -> Any:
+    """The run's agent on a fresh training env (its methods built from their specs)."""
+    agent_cls, _ = ALGORITHMS[run.algo].classes()
+    env = make_env(run.env, run.obs_noise, score_all_steps=run.score_all_steps,
+                   make_kwargs=run.env_kwargs)
+    return agent_cls(env, run.actor, run.actor_options, run.algo_config, seed=int(run.seed),
+                     methods=build_methods(run.methods), device=run.device)
+
+
+def _create_run_dir(run_dir: Path, run: RunConfig) -> None:
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_json_save(run.to_dict(), run_dir / CONFIG_NAME)
+    except OSError as exc:
+        raise ValueError(f"--out {run_dir}: cannot write the run directory ({exc})") from None
+
+
+class Run:
+    """A training run in a directory: new (:meth:`start`) or continued (:meth:`resume`)."""
+
+    def __init__(self, run_dir: Path, run: RunConfig, agent: Any,
+                 logger_state: Mapping[str, Any] | None, resumed: bool = False) -> None:
+        self.dir, self.run, self.agent, self.resumed = run_dir, run, agent, resumed
+        state = dict(logger_state or {})
+        self.elapsed = float(state.get("elapsed", 0.0))
+        self.returns: deque[float] = deque(state.get("returns", []), maxlen=10)
+        self.flucts: deque[float] = deque(state.get("flucts", []), maxlen=10)
+        self.best: dict[str, Any] | None = state.get("best")  # the best periodic evaluation
+        self._t0 = time.perf_counter()
+
+    @classmethod
+    def start(cls, run: RunConfig, out: str | Path | None, *, overwrite: bool = False) -> Run:
+        """Check everything, then create the run directory (nothing is written before)."""
+        run_dir = Path(out) if out is not None else Path("runs") / (
+            f"{_slug(run.env)}__{run.actor}__s{run.seed}__{time.strftime('%Y%m%d-%H%M%S')}")
+        check_output_dir(run_dir, "--out")
+        existing = [n for n in RUN_FILES if (run_dir / n).exists()]
+        if existing and not overwrite:
+            hint = ("--resume continues it" if has_checkpoint(run_dir) else
+                    "it stopped before its first checkpoint: --resume starts it again from "
+                    "step 0")
+            raise ValueError(f"{run_dir} already holds a run ({', '.join(existing)}); "
+                             f"--resume {run_dir} ({hint}), --overwrite replaces it, or choose "
+                             f"another --out")
+        check_run_env_kwargs(run)
+        agent = make_agent(run)  # validates env and actor before anything is written
+        run.training_path = training_path(agent.actor)
+        if existing:  # overwrite: only this package's run files, nothing else in the dir
+            for name in existing:
+                path = run_dir / name
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+        _create_run_dir(run_dir, run)
+        return cls(run_dir, run, agent, None)
+
+    @classmethod
+    def resume(cls, out: str | Path, overrides: Mapping[str, Any] | None = None) -> Run:
+        """The run in ``out``; ``overrides`` (canonical options) must agree with the saved
+        configuration except the :data:`RESUME_MUTABLE` ones, which they change."""
+        run_dir = Path(out)
+        if not run_dir.is_dir():
+            raise ValueError(f"--resume {run_dir}: no such run directory")
+        saved = read_json(run_dir / CONFIG_NAME, f"--resume {run_dir}")
+        run = RunConfig.from_dict(saved)
+        given = dict(overrides or {})
+        check_resume_options(given, run)
+        for key in RESUME_MUTABLE & set(given):
+            setattr(run, key, given[key])
+        run.validate()
+        check_output_dir(run_dir, "--resume")
+        check_run_env_kwargs(run)
+        agent = make_agent(run)
+        if not has_checkpoint(run_dir):
+            # Stopped before its first checkpoint: nothing to continue, so start it again
+            # (seeded: the same run it would have been).
+            print(f"{run_dir} has no checkpoint yet: starting the run again from step 0 "
+                  f"with its saved configuration", file=sys.stderr)
+            run.training_path = training_path(agent.actor)
+            _create_run_dir(run_dir, run)
+            return cls(run_dir, run, agent, None)
+        ckpt, _ = load_checkpoint(run_dir)  # falls back to the last good one, with a warning
+        mine = identity(RunConfig.from_dict(saved))
+        try:  # normalised, so that files written before a new field existed compare equal
+            theirs = identity(RunConfig.from_dict(dict(ckpt.get("run") or {})))
+        except (ValueError, TypeError, KeyError):
+            theirs = dict(ckpt.get("run") or {})
+        if mine != theirs:
+            diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+            raise ValueError(f"--resume {run_dir}: {CHECKPOINT_NAME} belongs to a different "
+                             f"run than {CONFIG_NAME} (differs in {diff})")
+        agent.load_state_dict(ckpt["agent"])  # ValueError on any mismatch
+        if run.total_steps < agent.global_step:
+            raise ValueError(f"--total-steps {run.total_steps} is below the checkpoint's "
+                             f"step {agent.global_step}")
+        path_now = training_path(agent.actor)
+        if path_now != run.training_path:
+            warnings.warn(f"--resume {run_dir}: the run trained on LipsNet's "
+                          f"{run.training_path!r} path and continues on {path_now!r}: the two "
+                          f"paths round differently, so the continuation is not bit-identical "
+                          f"to an uninterrupted run", stacklevel=2)
+            run.training_path = path_now  # what the next resume compares against
+        run.versions = versions()
+        atomic_json_save(run.to_dict(), run_dir / CONFIG_NAME)
+        return cls(run_dir, run, agent, ckpt.get("logger"), resumed=True)
+
+    def checkpoint(self) -> None:
+        logger_state = {"elapsed": self.elapsed + time.perf_counter() - self._t0,
+                        "returns": list(self.returns), "flucts": list(self.flucts),
+                        "best": self.best}
+        save_checkpoint(self.dir, self.run.to_dict(), self.agent.state_dict(), logger_state,
+                        self._policy_record())
+
+    def _policy_record(self) -> dict[str, Any]:
+        a = self.agent
+        return {"actor": a.actor.state_dict(), "dims": (a.obs_dim, a.act_dim),
+                "action_low": np.asarray(a.action_space.low).tolist(),
+                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step}
+
+    def periodic_evaluation(self, logger: RunLogger) -> None:
+        """Evaluate the current actor deterministically; keep it in OUT/best/ if it is best.
+
+        Its own env and seeds (episode i from ``reset(seed=eval_seed + i)``, every time): the
+        training env and the agent's random streams are untouched, so resume stays exact.
+        """
+        a, run = self.agent, self.run
+        noise = run.obs_noise if run.eval_obs_noise is None else run.eval_obs_noise
+        result = evaluate_policy(a.predict, run.env, episodes=int(run.eval_episodes),
+                                 obs_noise=noise, seed=int(run.eval_seed), methods=a.methods,
+                                 score_all_steps=run.score_all_steps,
+                                 make_kwargs=run.evaluation_env_kwargs)
+        scores = {"return_mean": result.return_mean, "return_std": result.return_std,
+                  "fluctuation_mean": result.fluctuation_mean,
+                  "fluctuation_std": result.fluctuation_std, "episodes": len(result.returns)}
+        value = BEST_CRITERIA[run.best_criterion](result.return_mean, result.fluctuation_mean)
+        is_best = math.isfinite(value) and (self.best is None or value > self.best["value"])
+        if is_best:
+            self.best = {"step": a.global_step, "value": value,
+                         "criterion": run.best_criterion}
+            best_dir = self.dir / BEST_DIR
+            best_dir.mkdir(exist_ok=True)
+            atomic_torch_save({"format": POLICY_FORMAT, "version": FORMAT_VERSION,
+                               "run": run.to_dict(), **self._policy_record(),
+                               "evaluation": scores}, best_dir / POLICY_NAME)
+        logger.evaluation(a.global_step, scores, best=is_best)
+
+    def train(self, *, progress: bool, tensorboard: bool) -> int | None:
+        """Train to total_steps; returns the signal number if stopped by one."""
+        from tqdm.auto import tqdm
+
+        a, run = self.agent, self.run
+        total = int(run.total_steps)
+        logger = RunLogger(self.dir, tensorboard=tensorboard,
+                           resume_step=a.global_step if self.resumed else None)
+        self._t0 = time.perf_counter()
+        stop = StopFlag()
+        last = {"ckpt": a.global_step, "log": a.global_step, "t": self._t0,
+                "step": a.global_step, "eval": a.global_step}
+        bar = tqdm(total=total, initial=a.global_step, unit="step", disable=not progress,
+                   dynamic_ncols=True, desc=f"{run.actor} on {run.env}")
+
+        def callback(agent: Any, finished: list[dict[str, float]]) -> bool:
+            now = time.perf_counter()
+            sps = (agent.global_step - last["step"]) / max(now - last["t"], 1e-9)
+            train_stats = {**{f"{k}_loss": float(v) for k, v in agent.last_losses.items()},
+                           **agent.training_scalars()}
+            for rec in finished:
+                self.returns.append(rec["return"])
+                if "fluctuation" in rec:
+                    self.flucts.append(rec["fluctuation"])
+                logger.episode({**rec, **train_stats, **agent.lipschitz_stats(),
+                                "steps_per_s": sps, "time_s": self.elapsed + now - self._t0})
+            if agent.global_step - last["log"] >= run.log_every:
+                logger.scalars(agent.global_step, {**train_stats, **agent.lipschitz_stats(),
+                                                   "steps_per_s": sps})
+                last["log"] = agent.global_step
+            bar.update(agent.global_step - last["step"])
+            last["step"], last["t"] = agent.global_step, now
+            if finished:
+                post = {"ret": f"{np.mean(self.returns):.4g}"}
+                if self.flucts:
+                    post["fluct"] = f"{np.mean(self.flucts):.3g}"
+                bar.set_postfix(post, refresh=False)
+            if run.eval_every > 0 and agent.global_step - last["eval"] >= run.eval_every:
+                self.periodic_evaluation(logger)
+                last["eval"] = agent.global_step
+            if agent.global_step - last["ckpt"] >= run.checkpoint_every:
+                self.checkpoint()
+                last["ckpt"] = agent.global_step
+            return stop.signum is None
+
+        try:
+            with stop.installed():
+                a.learn(total, callback)
+                self.checkpoint()
+        finally:
+            bar.close()
+            logger.close()
+        return stop.signum
+
+    def final_evaluation(self) -> tuple[EvalResult, Path | None] | None:
+        """Deterministic evaluation of the trained actor at the training noise level, written
+        to ``evaluation.json`` (or wherever it could be written: the path, None if nowhere);
+        None without evaluation episodes."""
+        run = self.run
+        if run.eval_episodes <= 0:
+            return None
+        policy, _ = load_policy(self.dir)
+        result = evaluate_policy(policy, run.env, episodes=int(run.eval_episodes),
+                                 obs_noise=run.obs_noise, seed=int(run.eval_seed),
+                                 methods=policy.methods, score_all_steps=run.score_all_steps,
+                                 make_kwargs=run.evaluation_env_kwargs)
+        payload = {"env": run.env, "actor": run.actor,
+                   "methods": [m.record() for m in run.methods],
+                   "env_kwargs": run.evaluation_env_kwargs,
+                   "step": self.agent.global_step, "episodes": run.eval_episodes,
+                   "seed": run.eval_seed,
+                   "scoring": describe_scoring(run.env, run.score_all_steps),
+                   "results": {noise_label(run.obs_noise): result.to_dict()}}
+        return result, write_json_safely(payload, self.dir / EVAL_NAME)
+
+
+def _finish(run_obj: Run, *, progress: bool, tensorboard: bool, threads: int | None,
+            echo: Echo | None) -> RunResult:
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    t0 = time.perf_counter()
+    signum = run_obj.train(progress=progress, tensorboard=tensorboard)
+    run, step = run_obj.run, run_obj.agent.global_step
+    minutes = (time.perf_counter() - t0) / 60
+    result = RunResult(run_obj.dir, run, step, signum, minutes=minutes)
+    if signum is not None:
+        return result
+    if echo is not None:
+        echo(f"\ntrained {run.actor} on {run.env} for {step} steps in {minutes:.1f} min; "
+             f"run directory: {run_obj.dir}")
+    evaluated = run_obj.final_evaluation()
+    if evaluated is not None:
+        result.evaluation, result.evaluation_path = evaluated
+    return result
+
+
+def train_run(config: RunConfig, out: str | Path | None = None, *, overwrite: bool = False,
+              progress: bool = True, tensorboard: bool = True, threads: int | None = None,
+              echo: Echo | None = None) -> RunResult:
+    """Train a new run of ``config`` in ``out`` (default ``runs/<env>__<actor>__s<seed>__
+    <time>``), then evaluate it (``config.eval_episodes`` episodes at the training noise).
+
+    Everything is checked before anything is written (ValueError naming the option).
+    ``overwrite`` replaces the run files already in ``out``; ``threads`` sets torch's CPU
+    threads; ``echo`` receives the one-line summary printed by the command line.
+    """
+    if threads is not None and int(threads) < 1:
+        raise ValueError(f"--threads must be >= 1, got {threads}")
+    run_obj = Run.start(config, out, overwrite=overwrite)
+    return _finish(run_obj, progress=progress, tensorboard=tensorboard, threads=threads,
+                   echo=echo)
+
+
+def resume_run(out: str | Path, overrides: Mapping[str, Any] | None = None, *,
+               progress: bool = True, tensorboard: bool = True, threads: int | None = None,
+               echo: Echo | None = None) -> RunResult:
+    """Continue the run in ``out`` from its last checkpoint (exactly: the same result as an
+    uninterrupted run), from step 0 if it stopped before its first one.
+
+    ``overrides`` are canonical run options; only those that do not change what is computed
+    may differ from the saved ones (:data:`~agents.runs.config.RESUME_MUTABLE`, e.g.
+    ``total_steps`` to extend a run).
+    """
+    if threads is not None and int(threads) < 1:
+        raise ValueError(f"--threads must be >= 1, got {threads}")
+    run_obj = Run.resume(out, overrides)
+    return _finish(run_obj, progress=progress, tensorboard=tensorboard, threads=threads,
+                   echo=echo)
