@@ -44,8 +44,6 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-import gymnasium as gym
-import numpy as np
 import torch
 
 CHECKPOINT_NAME = "checkpoint.pt"

@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from agents.algorithms import ALGORITHMS, config_fields
-from agents.networks.actors import actor_spec, resolve_actor_options
 from agents.methods.registry import MethodSpec, parse_methods
+from agents.networks.actors import actor_spec, resolve_actor_options
 from agents.runs.presets import (
     preset_options,
     preset_source,

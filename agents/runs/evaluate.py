@@ -31,9 +31,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.networks.actors import build_actor
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
 from agents.methods.registry import build_methods, parse_methods
+from agents.networks.actors import build_actor
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
 from agents.runs.config import DEFAULT_EVAL_SEED
 from smoothgym import validation
@@ -366,7 +366,7 @@ class EvalProtocol:
         if not levels:
             raise ValueError("--obs-noise needs at least one level")
         for level in levels:
-            if isinstance(level, bool) or isinstance(level, (list, tuple)) or (
+            if isinstance(level, (bool, list, tuple)) or (
                     isinstance(level, str) and level != TRAIN_NOISE and level != "paper"):
                 raise ValueError(f"--obs-noise level {level!r}: a number >= 0, 'paper' or "
                                  f"'train'")

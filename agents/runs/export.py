@@ -24,20 +24,19 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from smoothgym import validation
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
+from smoothgym import validation
 
 FORMATS = ("torch", "onnx")
 METADATA_FILE = "smoothgym.json"
@@ -170,7 +169,8 @@ def check_observations(meta: dict[str, Any], n: int, seed: int = 0) -> np.ndarra
 
 
 def python_actions(run_dir: str | Path, obs: np.ndarray) -> np.ndarray:
-    """Actions of ``agents.runs.evaluate.load_policy`` (float64, env units), one observation each."""
+    """Actions of ``agents.runs.evaluate.load_policy`` (float64, env units), one observation
+    each."""
     from agents.runs.evaluate import load_policy
 
     policy, _ = load_policy(run_dir)

@@ -22,8 +22,8 @@ import dataclasses
 import difflib
 import json
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any
 
 from agents.algorithms import ALGORITHMS, config_fields
