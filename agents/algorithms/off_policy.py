@@ -1,7 +1,7 @@
-"""The off-policy interaction loop, written once for TD3 and the model-based agents.
+"""The off-policy interaction loop, written once for TD3, SAC and the model-based agents.
 
-TD3 (:mod:`agents.algorithms.td3`) and INFADP / SPIL (:mod:`agents.algorithms.model_based`) train
-the same way:
+TD3 (:mod:`agents.algorithms.td3`), SAC (:mod:`agents.algorithms.sac`) and INFADP / SPIL
+(:mod:`agents.algorithms.model_based`) train the same way:
 take ``train_freq`` env steps, store what each step saw in a replay buffer, then make a batch
 of updates from it; checkpoints happen only between such iterations, where the whole state is
 known. :class:`OffPolicyAgent` owns that loop and everything around it:
@@ -22,7 +22,8 @@ The algorithms differ only at these points, which subclasses override:
 * :meth:`~OffPolicyAgent._store`: what a step stores (TD3: the transition with its methods'
   fields; the model-based agents: ``(observation, clean state)`` where the step started);
 * :meth:`~OffPolicyAgent._exploration_noise`: the noise in normalised units (TD3's std is in
-  normalised units, the model-based agents' in the env's units);
+  normalised units, the model-based agents' in the env's units), or the whole exploration
+  action, :meth:`~OffPolicyAgent._explore` (SAC samples its stochastic policy);
 * :meth:`~OffPolicyAgent._gradient_steps`: how many updates follow ``n`` env steps, and
   :meth:`~OffPolicyAgent.update`, the updates themselves;
 * :meth:`~OffPolicyAgent._episode_state` / :meth:`~OffPolicyAgent._load_episode_state`: the
@@ -44,7 +45,7 @@ from __future__ import annotations
 
 import contextlib
 import pickle
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, fields
 from typing import Any, ClassVar, TypeVar
 
@@ -53,7 +54,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.algorithms.envs import normalised_actions
+from agents.algorithms.buffer import ReplayBuffer
+from agents.algorithms.envs import (
+    apply_methods,
+    check_action_space,
+    check_single_env,
+    float_observations,
+    normalised_actions,
+)
+from agents.methods.base import SmoothingMethod
+from agents.methods.registry import check_algorithm, method_records
+from agents.networks.actors import build_actor, resolve_actor_options
+from agents.utils import jsonable
 from smoothgym import validation
 
 LR_SCHEDULES = ("constant", "linear")
@@ -241,6 +253,14 @@ class OffPolicyAgent(DeterministicActing):
         """One step's Gaussian exploration noise in normalised action units (float64)."""
         return self.rng.normal(0.0, self.config.exploration_noise, self.act_dim)
 
+    def _explore(self, obs: np.ndarray) -> np.ndarray:
+        """The exploration action (clipped to [-1, 1] by the loop) after ``random_steps``: the
+        deterministic action plus :meth:`_exploration_noise` (SAC: a draw of its policy)."""
+        action = self._act(obs)
+        if self.config.exploration_noise > 0:
+            action = action + self._exploration_noise()
+        return action
+
     def _gradient_steps(self, n_steps: int) -> int:
         """How many updates follow ``n_steps`` env steps (``gradient_steps`` per iteration)."""
         return self.config.gradient_steps if n_steps > 0 else 0
@@ -277,10 +297,7 @@ class OffPolicyAgent(DeterministicActing):
             if self.global_step < cfg.random_steps:
                 action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
             else:
-                action = self._act(self.obs)
-                if cfg.exploration_noise > 0:
-                    action = action + self._exploration_noise()
-                action = np.clip(action, -1.0, 1.0, dtype=np.float32)
+                action = np.clip(self._explore(self.obs), -1.0, 1.0, dtype=np.float32)
             next_obs, reward, terminated, truncated, info = env.step(action)
             self._store(action, float(reward), bool(terminated), next_obs)
             self.global_step += 1
@@ -442,3 +459,106 @@ class OffPolicyAgent(DeterministicActing):
             # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
             self._reset(seed=self.seed + self.global_step)
             self.ep_return, self.ep_length = 0.0, 0
+
+
+class ActorCriticAgent(OffPolicyAgent):
+    """What TD3 and SAC share beyond the loop: the env stack with the smoothing methods, the
+    actor built from the registry (and the methods' ``make_actor``), a replay buffer with the
+    methods' fields and the previous observation they need, and the methods' loss terms.
+    """
+
+    algo: ClassVar[str] = ""
+    methods: list[Any]
+    action_space: Any
+    actor_name: str
+    actor_options: dict[str, Any]
+
+    def _setup(self, env: gym.Env, actor: Any, actor_options: Mapping[str, Any] | None,
+               seed: int, methods: Sequence[Any], device: str | torch.device) -> None:
+        """Check the methods, wrap the env, build the actor (seeded) and the loop's state
+        before the critic (sets everything but ``critic``, ``buffer`` and the optimizers)."""
+        seed = validation.nonnegative_int(seed, "seed")
+        self.methods = list(methods)
+        for m in self.methods:
+            if not isinstance(m, SmoothingMethod):
+                raise TypeError(f"methods must be SmoothingMethod instances, got {m!r}")
+        check_algorithm(self.methods, self.algo)
+        self.device = resolve_device(device)
+        check_single_env(env, self.algo.upper())
+        env = apply_methods(env, self.methods, training=True)
+        #: the env's own action space (the agent acts in [-1, 1], RescaleAction maps onto it)
+        self.action_space = check_action_space(env, getattr(env.spec, "id", "env"))
+        self._base_env = float_observations(env)
+        self.env = normalised_actions(self._base_env)
+        self.seed = int(seed)
+        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
+        self.actor_options = (resolve_actor_options(actor, actor_options)
+                              if isinstance(actor, str) else dict(actor_options or {}))
+        self.obs_dim = int(self.env.observation_space.shape[0])
+        self.act_dim = int(self.env.action_space.shape[0])
+        torch.manual_seed(self.seed)
+        self.actor = build_actor(actor, self.obs_dim, self.act_dim, self.actor_options,
+                                 self.methods).to(self.device)
+
+    def _make_buffer(self) -> None:
+        """The replay buffer with the methods' fields, and the random streams (after every
+        network exists: the seed's torch stream has built them)."""
+        fields_ = frozenset().union(*(m.buffer_fields() for m in self.methods))
+        self.buffer = ReplayBuffer(self.config.buffer_size, self.obs_dim, self.act_dim, fields_)
+        self.gen = torch.Generator().manual_seed(self.seed)  # sampling + update noise
+        self.rng = np.random.default_rng(self.seed)  # random + exploration actions
+        self._init_loop()
+        self.prev_obs: np.ndarray | None = None  # the one before obs (= obs at an episode start)
+
+    def _begin_episode(self, info: Mapping[str, Any]) -> None:
+        self.prev_obs = self.obs
+
+    def _advance(self, next_obs: np.ndarray, info: Mapping[str, Any]) -> None:
+        self.prev_obs, self.obs = self.obs, next_obs
+
+    def _store(self, action: np.ndarray, reward: float, terminated: bool,
+               next_obs: np.ndarray) -> None:
+        """The transition, with the previous observation for the methods' buffer fields."""
+        self.buffer.add(self.obs, action, reward, terminated, next_obs, self.prev_obs)
+
+    def _gradient_steps(self, n_steps: int) -> int:
+        """``gradient_steps`` updates per ``train_freq`` env steps (fewer in a short last one)."""
+        return n_steps * self.config.gradient_steps // self.config.train_freq
+
+    def _episode_state(self) -> dict[str, Any]:
+        return {"prev_obs": None if self.prev_obs is None else np.asarray(self.prev_obs).tolist()}
+
+    def _load_episode_state(self, state: Mapping[str, Any]) -> None:
+        prev = state.get("prev_obs", state["obs"])
+        self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
+
+    def _method_terms(self, hook: str, ctx: Any) -> list[torch.Tensor]:
+        """The non-None results of every method's ``hook(ctx)`` (summed into the loss)."""
+        terms = []
+        for m in self.methods:
+            term = getattr(m, hook)(ctx)
+            if term is not None:
+                terms.append(term)
+        return terms
+
+    def _identity(self) -> dict[str, Any]:
+        """What a checkpoint must agree on to be loaded into this agent."""
+        return {"config": self.config.to_dict(), "actor_name": self.actor_name,
+                "actor_options": jsonable(self.actor_options),
+                "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)}
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``"auto"`` -> CUDA when available, else CPU; ValueError for an unusable device."""
+    if isinstance(device, str) and device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}") from exc
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but CUDA is not available (use --device cpu "
+                         "or auto)")
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}")
+    return dev

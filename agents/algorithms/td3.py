@@ -39,24 +39,19 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import numpy as np
 import torch
 
-from agents.algorithms.buffer import ReplayBuffer
-from agents.algorithms.envs import (
-    apply_methods,
-    check_action_space,
-    check_single_env,
-    float_observations,
-    normalised_actions,
+from agents.algorithms.off_policy import (  # noqa: F401  (resolve_device: part of this API)
+    ActorCriticAgent,
+    OffPolicyConfig,
+    pickle_env,
+    resolve_device,
 )
-from agents.algorithms.off_policy import OffPolicyAgent, OffPolicyConfig, pickle_env
 from agents.methods.base import SmoothingMethod, UpdateContext
 from agents.methods.registry import method_records
-from agents.networks.actors import ActorFactory, build_actor, resolve_actor_options
+from agents.networks.actors import ActorFactory
 from agents.networks.critics import TwinCritic
 from agents.utils import jsonable
-from smoothgym import validation
 
 
 @dataclass
@@ -108,7 +103,7 @@ def td_target(
 # -- the agent --------------------------------------------------------------------------------
 
 
-class TD3(OffPolicyAgent):
+class TD3(ActorCriticAgent):
     """TD3 on any Gymnasium env with a bounded Box action space.
 
     Args:
@@ -129,6 +124,8 @@ class TD3(OffPolicyAgent):
             gives the same batches and noise on every device.
     """
 
+    algo = "td3"
+
     def __init__(
         self, env: gym.Env, actor: str | ActorFactory = "mlp",
         actor_options: Mapping[str, Any] | None = None, config: TD3Config | None = None,
@@ -138,29 +135,8 @@ class TD3(OffPolicyAgent):
         self.config = config if config is not None else TD3Config()
         if not isinstance(self.config, TD3Config):
             raise TypeError(f"config must be a TD3Config, got {type(self.config).__name__}")
-        seed = validation.nonnegative_int(seed, "seed")
-        self.methods = list(methods)
-        for m in self.methods:
-            if not isinstance(m, SmoothingMethod):
-                raise TypeError(f"methods must be SmoothingMethod instances, got {m!r}")
-        self.device = resolve_device(device)
-        check_single_env(env, "TD3")
-        env = apply_methods(env, self.methods, training=True)
-        #: the env's own action space (the agent acts in [-1, 1], RescaleAction maps onto it)
-        self.action_space = check_action_space(env, getattr(env.spec, "id", "env"))
-        self._base_env = float_observations(env)
-        self.env = normalised_actions(self._base_env)
-        self.seed = int(seed)
-        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
-        self.actor_options = (resolve_actor_options(actor, actor_options)
-                              if isinstance(actor, str) else dict(actor_options or {}))
-        self.obs_dim = int(self.env.observation_space.shape[0])
-        self.act_dim = int(self.env.action_space.shape[0])
+        self._setup(env, actor, actor_options, seed, methods, device)
         cfg = self.config
-
-        torch.manual_seed(self.seed)
-        self.actor = build_actor(actor, self.obs_dim, self.act_dim, self.actor_options,
-                                 self.methods).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).eval().requires_grad_(False)
         self.critic = TwinCritic(self.obs_dim, self.act_dim, cfg.critic_hidden_sizes
                                  ).to(self.device)
@@ -174,38 +150,7 @@ class TD3(OffPolicyAgent):
             self.critic_target.parameters())
         self._online_buffers = [b for b in self.actor.buffers() if b.is_floating_point()]
         self._target_buffers = [b for b in self.actor_target.buffers() if b.is_floating_point()]
-
-        fields_ = frozenset().union(*(m.buffer_fields() for m in self.methods))
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, self.act_dim, fields_)
-        self.gen = torch.Generator().manual_seed(self.seed)  # sampling + target noise
-        self.rng = np.random.default_rng(self.seed)  # random + exploration actions
-
-        self._init_loop()
-        self.prev_obs: np.ndarray | None = None  # the one before obs (= obs at an episode start)
-
-    # -- the loop's hooks (agents.algorithms.off_policy) -------------------------------------------
-
-    def _begin_episode(self, info: Mapping[str, Any]) -> None:
-        self.prev_obs = self.obs
-
-    def _advance(self, next_obs: np.ndarray, info: Mapping[str, Any]) -> None:
-        self.prev_obs, self.obs = self.obs, next_obs
-
-    def _store(self, action: np.ndarray, reward: float, terminated: bool,
-               next_obs: np.ndarray) -> None:
-        """The transition, with the previous observation for the methods' buffer fields."""
-        self.buffer.add(self.obs, action, reward, terminated, next_obs, self.prev_obs)
-
-    def _gradient_steps(self, n_steps: int) -> int:
-        """``gradient_steps`` updates per ``train_freq`` env steps (fewer in a short last one)."""
-        return n_steps * self.config.gradient_steps // self.config.train_freq
-
-    def _episode_state(self) -> dict[str, Any]:
-        return {"prev_obs": None if self.prev_obs is None else np.asarray(self.prev_obs).tolist()}
-
-    def _load_episode_state(self, state: Mapping[str, Any]) -> None:
-        prev = state.get("prev_obs", state["obs"])
-        self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
+        self._make_buffer()
 
     # -- learning ---------------------------------------------------------------------------
 
@@ -248,7 +193,7 @@ class TD3(OffPolicyAgent):
                                         ).to(self.device) if cfg.target_noise > 0 else None)
         for i in range(n_updates):
             batch = buf.split(all_rows[i])
-            ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen)
+            ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen, self.algo)
 
             # critic: MSE(Q1, y) + MSE(Q2, y), plus the methods' critic terms
             target = self.compute_target(batch.rewards, batch.terminated, batch.next_obs,
@@ -288,15 +233,6 @@ class TD3(OffPolicyAgent):
                 self._last_obs_batch = batch.obs
         self.last_losses["critic"] = critic_loss.detach()
 
-    def _method_terms(self, hook: str, ctx: UpdateContext) -> list[torch.Tensor]:
-        """The non-None results of every method's ``hook(ctx)`` (summed into the loss)."""
-        terms = []
-        for m in self.methods:
-            term = getattr(m, hook)(ctx)
-            if term is not None:
-                terms.append(term)
-        return terms
-
     # -- state ------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
@@ -323,28 +259,8 @@ class TD3(OffPolicyAgent):
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore a :meth:`state_dict`; ValueError when it belongs to a different setup."""
-        self._check_identity(state, {
-            "config": self.config.to_dict(), "actor_name": self.actor_name,
-            "actor_options": jsonable(self.actor_options),
-            "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)})
+        self._check_identity(state, self._identity())
         self._load_networks(state, ("actor", "actor_target", "critic", "critic_target"))
         self.buffer.load_state_dict(state["buffer"])
         torch.set_rng_state(state["torch_rng"])
         self._load_loop_state(state)
-
-
-
-def resolve_device(device: str | torch.device) -> torch.device:
-    """``"auto"`` -> CUDA when available, else CPU; ValueError for an unusable device."""
-    if isinstance(device, str) and device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}") from exc
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' requested but CUDA is not available (use --device cpu "
-                         "or auto)")
-    if dev.type not in ("cpu", "cuda"):
-        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}")
-    return dev

@@ -27,6 +27,7 @@ from agents.methods.base import SmoothingMethod, UpdateContext
 from agents.methods.registry import (
     MethodSpec,
     build_methods,
+    check_algorithm,
     make_method,
     make_methods,
     method_class,
@@ -42,6 +43,7 @@ __all__ = [
     "SmoothingMethod",
     "UpdateContext",
     "build_methods",
+    "check_algorithm",
     "make_method",
     "make_methods",
     "method_class",

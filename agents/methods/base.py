@@ -14,16 +14,27 @@ hook                   called by the agent
 ``make_actor``         once, before the optimizers exist: return a replacement actor or None
 ``buffer_fields``      once: extra replay fields the losses need (``"prev_obs"``: s_{t-1}, equal
                        to s_t at an episode's first step)
-``actor_loss``         in every actor update, after ``ctx.actions = actor(batch.obs)``: a scalar
-                       added to ``-mean Q1(s, pi(s))``
-``critic_loss``        in every critic update: a scalar added to the TD loss
+``actor_loss``         in every policy update, after ``ctx.actions = ctx.actor(batch.obs)``: a
+                       scalar added to the policy loss (TD3: ``-mean Q1(s, pi(s))``, SAC:
+                       ``mean(alpha log pi - min Q)``, PPO: the clipped surrogate)
+``critic_loss``        in every critic update: a scalar added to the critic's loss (TD3, SAC:
+                       the TD loss; PPO: the value loss)
 =====================  =====================================================================
 
 Several methods combine by summing their terms (``--actor lipsnet-l --method caps``).
+
+Every algorithm calls the hooks with the same :class:`UpdateContext`, whatever its policy: the
+loss hooks see the *deterministic policy* (TD3's actor; the mean action of SAC's squashed
+Gaussian and of PPO's Gaussian, the action the trained policy executes), so a method written
+once works on every algorithm (CAPS, L2C2 and Grad-CAPS act on the policy mean for the
+stochastic policies, as their papers do). A method declares the algorithms it fits in
+``algorithms``; :func:`agents.methods.registry.check_algorithm` rejects any other pair
+before anything is built.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
@@ -31,26 +42,39 @@ import gymnasium as gym
 import torch
 from torch import nn
 
+#: The algorithms whose update calls the loss hooks with an :class:`UpdateContext`.
+GRADIENT_ALGORITHMS = frozenset({"td3", "sac", "ppo"})
+
 
 @dataclass
 class UpdateContext:
     """What a loss hook may read during one update; tensors are float32 ``(B, ...)``.
 
+    The same fields on every algorithm (module doc), so that no method needs to know which
+    algorithm calls it.
+
     Attributes:
-        actor: the online actor, in train mode (normalised actions in [-1, 1]).
-        critic: the online twin critic; ``critic(obs, actions)`` is ``(2, B, 1)``.
-        batch: the sampled minibatch (``obs``, ``actions``, ``rewards``, ``terminated``,
-            ``next_obs`` and the fields asked for by ``buffer_fields``, e.g. ``prev_obs``).
+        actor: the deterministic policy, in train mode: raw observations -> normalised actions
+            in [-1, 1] (TD3: the actor; SAC: the squashed Gaussian's mean action; PPO: the
+            Gaussian's mean, after the observation normaliser). Differentiable in its input
+            and its parameters.
+        critic: ``critic(obs, actions) -> (H, B, 1)``: what the critic loss fits (TD3, SAC: the
+            H = 2 Q heads; PPO: the state value, H = 1, ``actions`` ignored).
+        batch: the minibatch (``obs``, ``actions``, ``rewards``, ``terminated``, ``next_obs``
+            and the fields asked for by ``buffer_fields``, e.g. ``prev_obs``); observations
+            raw, as the env gave them.
         actions: ``actor(batch.obs)`` with its graph (actor hooks), or None (critic hooks).
         generator: the agent's torch Generator; draw random numbers from it only, so that runs
             are reproducible and resumable.
+        algo: the calling algorithm's name (for messages; a method must not branch on it).
     """
 
-    actor: nn.Module
-    critic: nn.Module
+    actor: nn.Module | Callable[[torch.Tensor], torch.Tensor]
+    critic: nn.Module | Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
     batch: Any
     actions: torch.Tensor | None
     generator: torch.Generator
+    algo: str = "td3"
 
 
 @dataclass
@@ -63,6 +87,11 @@ class SmoothingMethod:
 
     name: ClassVar[str] = ""
     paper: ClassVar[str] = ""
+    #: the ``--algo`` names the method works on (its hooks fit their updates)
+    algorithms: ClassVar[frozenset[str]] = GRADIENT_ALGORITHMS
+    #: whether ``wrap_env`` also takes a Gymnasium vector env (PPO's native vector envs);
+    #: if not, an algorithm that collects on many envs vectorises the wrapped single envs
+    vector_env: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         self.validate()

@@ -185,3 +185,15 @@ def method_records(methods: Iterable[SmoothingMethod | MethodSpec]) -> list[dict
     return [(m if isinstance(m, MethodSpec) else
              MethodSpec(m.name, tuple((k, jsonable(v)) for k, v in m.options().items()))).record()
             for m in methods]
+
+
+def check_algorithm(methods: Iterable[Any], algo: str) -> None:
+    """ValueError naming the first method (an object, class or spec with a ``name``) that does
+    not declare ``algo`` in its ``algorithms``, and the algorithms it does support."""
+    for method in methods:
+        cls = method if isinstance(method, type) else (
+            type(method) if isinstance(method, SmoothingMethod) else method_class(method.name))
+        if algo not in cls.algorithms:
+            supported = ", ".join(sorted(cls.algorithms)) or "none"
+            raise ValueError(f"method {cls.name!r} does not support --algo {algo} (it supports: "
+                             f"{supported})")
