@@ -1,5 +1,5 @@
-"""The learning algorithms and their parts: the off-policy loop, TD3, INFADP, SPIL, the MPC
-reference, the replay buffer, the networks and the actor registry.
+"""The learning algorithms and their parts: the off-policy loop, TD3, SAC, INFADP, SPIL, the
+on-policy loop and PPO, the MPC and LQR references, the replay buffer and the env stack.
 
 :data:`ALGORITHMS` maps an ``--algo`` name to its agent and config classes. An agent takes
 ``(env, actor, actor_options, config, seed, methods=..., device=...)`` and has ``learn``,
@@ -10,7 +10,7 @@ Adding an algorithm is one entry here.
 
     >>> from agents.algorithms import ALGORITHMS
     >>> sorted(ALGORITHMS)
-    ['infadp', 'spil', 'td3']
+    ['infadp', 'ppo', 'sac', 'spil', 'td3']
     >>> ALGORITHMS["td3"].classes()[1].__name__
     'TD3Config'
 """
@@ -40,6 +40,8 @@ class Algorithm(NamedTuple):
 #: ``--algo`` name -> its agent and config classes.
 ALGORITHMS: dict[str, Algorithm] = {
     "td3": Algorithm("agents.algorithms.td3", "TD3", "TD3Config"),
+    "sac": Algorithm("agents.algorithms.sac", "SAC", "SACConfig"),
+    "ppo": Algorithm("agents.algorithms.ppo", "PPO", "PPOConfig"),
     "infadp": Algorithm("agents.algorithms.infadp", "INFADP", "INFADPConfig"),
     "spil": Algorithm("agents.algorithms.spil", "SPIL", "SPILConfig"),
 }

@@ -12,6 +12,12 @@ The wrapper stack, innermost first::
 
 Fluctuation is recorded *inside* the rescaling so that it is reported in the env's units, the
 way the paper reports it (e.g. the double integrator's actions in [-5, 5]).
+
+:func:`make_vec_env` builds the same stack on ``num_envs`` envs for the on-policy agents: the
+env's native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``, all
+SmoothGym control tasks) with SmoothGym's vector wrappers, or a ``SyncVectorEnv`` of
+:func:`make_env` stacks; always with ``AutoresetMode.SAME_STEP`` (the final observation of an
+episode is in ``info["final_obs"]``, so that truncated episodes bootstrap from it).
 """
 
 from __future__ import annotations
@@ -155,13 +161,14 @@ def normalised_actions(env: gym.Env) -> gym.Env:
 def apply_methods(env: gym.Env, methods: Sequence[Any], *, training: bool) -> gym.Env:
     """Wrap ``env`` with each smoothing method's ``wrap_env``, in order (outermost last).
 
-    Called by TD3 on its training env (``training=True``) and by the evaluation on every
+    Called by TD3 and SAC on their training env, by PPO on its vector env (``training=True``),
+    and by the evaluation on every
     evaluation env (``training=False``), outside ``RecordActionFluctuation``: an action filter
     placed here makes the recorder score the executed actions.
     """
     for method in methods:
         env = method.wrap_env(env, training=training)
-        if not isinstance(env, gym.Env):
+        if not isinstance(env, (gym.Env, gym.vector.VectorEnv)):
             raise TypeError(f"method {method.name!r}: wrap_env returned "
                             f"{type(env).__name__}, not a gymnasium.Env")
     return env
@@ -176,3 +183,50 @@ def check_single_env(env: Any, algo: str = "TD3") -> None:
             f"agents.make_env(env_id) or gym.make(env_id) instead")
     if not isinstance(env, gym.Env):
         raise TypeError(f"{algo} needs a gymnasium.Env, got {type(env).__name__}")
+
+
+def make_vec_env(
+    env_id: str, num_envs: int, obs_noise: NoiseLike = None, *,
+    record_fluctuation: bool = True, make_kwargs: dict[str, Any] | None = None,
+    score_all_steps: bool = False, native: bool = True,
+) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of :func:`make_env`'s stack as one ``SAME_STEP`` vector env.
+
+    With ``native`` (default) and an env registered with a ``vector_entry_point``, its batched
+    vector env wrapped with the vector ``ObservationNoise`` and ``RecordActionFluctuation``
+    (each agrees episode by episode with its single-env twin); otherwise a ``SyncVectorEnv``.
+    Sub-env ``i`` of ``reset(seed=s)`` starts as the single env seeded ``s + i``.
+    """
+    from gymnasium.vector import AutoresetMode
+
+    from smoothgym import validation
+
+    num_envs = validation.positive_int(num_envs, "num_envs")
+    noise = NoiseSpec(obs_noise, "obs_noise")
+    make_kwargs = dict(make_kwargs or {})
+    make_env(env_id, record_fluctuation=False, make_kwargs=make_kwargs).close()  # checks
+    spec = gym.spec(env_id)
+    same_step = AutoresetMode.SAME_STEP
+    if not (native and spec.vector_entry_point is not None):
+        def one() -> gym.Env:
+            return make_env(env_id, noise.value, record_fluctuation=record_fluctuation,
+                            make_kwargs=make_kwargs, score_all_steps=score_all_steps)
+
+        return gym.vector.SyncVectorEnv([one] * num_envs, autoreset_mode=same_step)
+    from gymnasium.wrappers.vector import DtypeObservation
+
+    from smoothgym.wrappers import vector as vw
+
+    envs = gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point",
+                        autoreset_mode=same_step, **make_kwargs)
+    space = envs.single_observation_space
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+        raise ValueError(f"observations must be a 1-D Box, got {space}")
+    if space.dtype != np.float32:
+        envs = DtypeObservation(envs, np.float32)
+    if not noise.is_zero:
+        envs = vw.ObservationNoise(envs, noise)
+    if record_fluctuation:
+        envs = vw.RecordActionFluctuation(
+            envs, window=None if score_all_steps else scoring_window(env_id))
+    return envs

@@ -183,6 +183,23 @@ class DeterministicActing:
         a = self.policy(np.asarray(obs, dtype=np.float32))
         return (space.low + (a + 1.0) * 0.5 * (space.high - space.low)).astype(space.dtype)
 
+    def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
+        """ValueError unless ``state`` has ``mine``'s values (the run's identity).
+
+        The checkpoint's config is read back through the config class first, so that one
+        written before a field existed compares equal with that field at its default.
+        """
+        for key, expected in mine.items():
+            got = state.get(key, [] if key == "methods" else None)
+            if key == "dims" and got is not None:
+                got = tuple(got)
+            if key == "config" and isinstance(got, Mapping):
+                with contextlib.suppress(TypeError, ValueError):  # if so, compared as it is
+                    got = type(self.config).from_dict(got).to_dict()
+            if got != expected:
+                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
+                                 f"this run has {expected!r}")
+
 
 class OffPolicyAgent(DeterministicActing):
     """The interaction loop and episode bookkeeping of an off-policy agent (module doc).
@@ -401,23 +418,6 @@ class OffPolicyAgent(DeterministicActing):
         return {}
 
     # -- state --------------------------------------------------------------------------------
-
-    def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
-        """ValueError unless ``state`` has ``mine``'s values (the run's identity).
-
-        The checkpoint's config is read back through the config class first, so that one
-        written before a field existed compares equal with that field at its default.
-        """
-        for key, expected in mine.items():
-            got = state.get(key, [] if key == "methods" else None)
-            if key == "dims" and got is not None:
-                got = tuple(got)
-            if key == "config" and isinstance(got, Mapping):
-                with contextlib.suppress(TypeError, ValueError):  # if so, compared as it is
-                    got = type(self.config).from_dict(got).to_dict()
-            if got != expected:
-                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
-                                 f"this run has {expected!r}")
 
     def _load_networks(self, state: Mapping[str, Any], names: tuple[str, ...]) -> None:
         """Load the modules ``names`` and both optimizers; ValueError if they do not fit."""

@@ -40,6 +40,7 @@ class LipsNetPP(SmoothingMethod):
     """
 
     name = "lipsnet++"
+    vector_env = False  # FrameStackObservation wraps single envs (PPO vectorises after it)
     paper = (
         "Song et al., LipsNet++: unifying filter and controller into a policy network, ICML 2025"
     )

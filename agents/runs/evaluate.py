@@ -34,6 +34,7 @@ from torch import nn
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
 from agents.methods.registry import build_methods, parse_methods
 from agents.networks.actors import build_actor
+from agents.networks.normalizer import NormalizedActor, ObservationNormalizer
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
 from agents.runs.config import DEFAULT_EVAL_SEED
 from smoothgym import validation
@@ -262,6 +263,9 @@ def load_policy(
 ) -> tuple[ActorPolicy, dict[str, Any]]:
     """The actor saved in ``RUN_DIR/policy.pt`` as an env-unit policy, and the run config.
 
+    A policy saved with observation statistics (PPO) is the actor after its
+    :class:`~agents.networks.normalizer.ObservationNormalizer`.
+
     The run's smoothing methods are rebuilt too (``policy.methods``: their ``make_actor``
     shaped the network, their ``wrap_env`` wraps the evaluation envs). ``imports`` are modules
     to import first: those that register a custom actor or method the run used.
@@ -283,6 +287,10 @@ def load_policy(
         raise ValueError(f"{run_dir}: {exc}{hint if 'unknown' in str(exc) else ''}") from None
     try:
         actor.load_state_dict(data["actor"])
+        if "obs_normalizer" in data:  # PPO: the observation statistics are the policy's
+            normalizer = ObservationNormalizer(obs_dim)
+            normalizer.load_state_dict(data["obs_normalizer"])
+            actor = NormalizedActor(normalizer, actor)
     except (RuntimeError, KeyError) as exc:
         raise ValueError(f"{run_dir / POLICY_NAME} does not match its run config ({exc})") \
             from None

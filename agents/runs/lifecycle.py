@@ -152,12 +152,22 @@ def check_run_env_kwargs(run: RunConfig) -> None:
 
 
 def make_agent(run: RunConfig) -> Any:
-    """The run's agent on a fresh training env (its methods built from their specs)."""
+    """The run's agent on a fresh training env (its methods built from their specs).
+
+    An agent class with a ``training_env`` builds its own kind of env (PPO: a vector env);
+    the others train on :func:`agents.algorithms.envs.make_env`'s single env.
+    """
     agent_cls, _ = ALGORITHMS[run.algo].classes()
-    env = make_env(run.env, run.obs_noise, score_all_steps=run.score_all_steps,
-                   make_kwargs=run.env_kwargs)
+    methods = build_methods(run.methods)
+    maker = getattr(agent_cls, "training_env", None)
+    if maker is not None:
+        env = maker(run.env, run.obs_noise, run.algo_config, methods,
+                    score_all_steps=run.score_all_steps, make_kwargs=run.env_kwargs)
+    else:
+        env = make_env(run.env, run.obs_noise, score_all_steps=run.score_all_steps,
+                       make_kwargs=run.env_kwargs)
     return agent_cls(env, run.actor, run.actor_options, run.algo_config, seed=int(run.seed),
-                     methods=build_methods(run.methods), device=run.device)
+                     methods=methods, device=run.device)
 
 
 def _create_run_dir(run_dir: Path, run: RunConfig) -> None:
@@ -264,9 +274,11 @@ class Run:
 
     def _policy_record(self) -> dict[str, Any]:
         a = self.agent
+        extra = a.policy_record() if hasattr(a, "policy_record") else {}  # PPO: obs statistics
         return {"actor": a.actor.state_dict(), "dims": (a.obs_dim, a.act_dim),
                 "action_low": np.asarray(a.action_space.low).tolist(),
-                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step}
+                "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step,
+                **extra}
 
     def periodic_evaluation(self, logger: RunLogger) -> None:
         """Evaluate the current actor deterministically; keep it in OUT/best/ if it is best.

@@ -1,0 +1,316 @@
+"""The on-policy interaction loop: rollouts on a vector env, GAE, and what a run needs around it.
+
+An on-policy agent (PPO, :mod:`agents.algorithms.ppo`) trains in iterations: collect a rollout
+of ``num_steps`` steps on each of the ``num_envs`` sub-envs with the current stochastic policy,
+compute advantages with GAE, update on that rollout, discard it. Checkpoints happen only between
+iterations, where the state is the networks, the optimizer, the normalisers, the random streams,
+the counters and the vector env (pickled: the current observations and every sub-env's state).
+:class:`OnPolicyAgent` owns the loop; a subclass defines the policy (:meth:`_sample`), the value
+of an observation batch (:meth:`values`) and the update.
+
+Conventions (those of CleanRL's ``ppo_continuous_action.py`` and SB3's ``PPO``):
+
+* the vector env autoresets in ``SAME_STEP`` mode; a sub-env's final observation is read from
+  ``info["final_obs"]``, so that a time-limit truncation bootstraps from it:
+  ``delta_t = r_t + gamma (1 - terminated_t) V(s'_t) - V(s_t)`` with ``s'_t`` the true next
+  observation, and ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}`` (GAE, Schulman et al.
+  2016), where ``done`` is the end of an episode, by termination or truncation;
+* the agent acts in normalised units [-1, 1] (``RescaleAction`` onto the env's bounds, as TD3);
+  the sampled Gaussian action is stored unclipped and sent clipped to [-1, 1];
+* rewards can be scaled by the running standard deviation of the discounted return
+  (``normalize_reward``: Gymnasium's ``NormalizeReward``, which CleanRL uses) and clipped to
+  [-10, 10]; the episode records hold the env's own rewards;
+* the smoothing methods' loss terms see the rollout as a batch with ``obs``, ``actions``,
+  ``rewards``, ``terminated``, ``next_obs`` (the true next observation) and ``prev_obs``
+  (``s_{t-1}``, ``s_t`` itself at an episode's first step), the raw observations.
+
+Random draws: the numpy Generator ``rng`` gives the policy's noise in the rollouts (one draw per
+step), the torch Generator ``gen`` the minibatch permutations and the methods' draws.
+"""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from agents.algorithms.off_policy import DeterministicActing, pickle_env, scheduled_lr
+from smoothgym import validation
+
+_A = TypeVar("_A", bound="OnPolicyAgent")
+
+REWARD_CLIP = 10.0
+
+
+@dataclass
+class Rollout:
+    """One iteration's data, flattened to ``(T * N, ...)`` float32 tensors (row ``t * N + i``:
+    step ``t`` of sub-env ``i``); ``advantages`` and ``returns`` are filled by :func:`gae`."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    log_probs: torch.Tensor
+    values: torch.Tensor
+    rewards: torch.Tensor
+    terminated: torch.Tensor
+    dones: torch.Tensor
+    next_obs: torch.Tensor
+    prev_obs: torch.Tensor
+    advantages: torch.Tensor | None = None
+    returns: torch.Tensor | None = None
+
+
+@dataclass
+class Batch:
+    """A minibatch of a rollout, as the methods' loss hooks read it."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    terminated: torch.Tensor
+    next_obs: torch.Tensor
+    prev_obs: torch.Tensor
+
+
+def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor,
+        terminated: torch.Tensor, dones: torch.Tensor, gamma: float, lam: float
+        ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(advantages, returns)`` of ``(T, N)`` rollouts (module doc): bootstrapped from
+    ``next_values`` except where ``terminated``, the recursion cut where ``dones``."""
+    deltas = rewards + gamma * (1.0 - terminated) * next_values - values
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        last = deltas[t] + gamma * lam * (1.0 - dones[t]) * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+class OnPolicyAgent(DeterministicActing):
+    """The rollout loop of an on-policy agent (module doc).
+
+    A subclass's ``__init__`` sets ``config`` (with ``num_envs``, ``num_steps``, ``gamma``,
+    ``gae_lambda``), ``env`` (the vector env in normalised action units), ``obs_dim`` /
+    ``act_dim``, ``action_space``, ``device``, ``actor``, ``rng``, ``gen``, ``seed``, then calls
+    :meth:`_init_loop`; it defines :meth:`_sample`, :meth:`values`, :meth:`update` and
+    :meth:`_scheduled_optimizers`.
+    """
+
+    config: Any
+    env: gym.vector.VectorEnv
+    rng: np.random.Generator
+    gen: torch.Generator
+    seed: int
+    obs_dim: int
+    act_dim: int
+
+    def _init_loop(self) -> None:
+        n = self.config.num_envs
+        self.obs: np.ndarray | None = None  # (N, obs_dim), None before the first reset
+        self.prev_obs: np.ndarray | None = None
+        self.global_step = 0
+        self.n_updates = 0
+        self.episodes = 0
+        self.ep_return = np.zeros(n)
+        self.ep_length = np.zeros(n, dtype=np.int64)
+        self.return_acc = np.zeros(n)  # the discounted return NormalizeReward tracks
+        self.return_stats = np.array([0.0, 1.0, 1e-4])  # its running mean, var, count
+        self.last_losses: dict[str, torch.Tensor] = {}
+        self._last_obs_batch: torch.Tensor | None = None
+        self._initial_lrs = [[float(g["lr"]) for g in opt.param_groups]
+                             for opt in self._scheduled_optimizers()]
+
+    # -- what the algorithm defines -----------------------------------------------------------
+
+    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(actions, log_probs, values)`` for observations ``(N, obs_dim)`` (no grad)."""
+        raise NotImplementedError  # pragma: no cover - agents define it
+
+    def values(self, obs: torch.Tensor) -> torch.Tensor:
+        """``V(obs)``, shape ``(B,)`` (no grad)."""
+        raise NotImplementedError  # pragma: no cover - agents define it
+
+    def update(self, rollout: Rollout) -> None:
+        raise NotImplementedError  # pragma: no cover - agents define it
+
+    def _scheduled_optimizers(self) -> list[torch.optim.Optimizer]:
+        raise NotImplementedError  # pragma: no cover - agents define it
+
+    def _end_of_iteration(self, rollout: Rollout) -> None:
+        """After the update (e.g. fold the rollout into the observation statistics)."""
+
+    # -- collecting ---------------------------------------------------------------------------
+
+    def _reset(self, seed: int | None) -> None:
+        self.obs, _ = self.env.reset(seed=seed)
+        self.prev_obs = self.obs.copy()
+
+    def _scale_rewards(self, rewards: np.ndarray, dones: np.ndarray) -> np.ndarray:
+        """Gymnasium's ``NormalizeReward`` then clip (only with ``normalize_reward``)."""
+        if not getattr(self.config, "normalize_reward", False):
+            return rewards
+        self.return_acc = self.return_acc * self.config.gamma + rewards
+        mean, var, count = self.return_stats
+        x = self.return_acc
+        b_mean, b_var, n = x.mean(), x.var(), x.size
+        total = count + n
+        delta = b_mean - mean
+        var = (var * count + b_var * n + delta * delta * count * n / total) / total
+        self.return_stats = np.array([mean + delta * n / total, var, total])
+        self.return_acc[dones] = 0.0
+        return np.clip(rewards / np.sqrt(var + 1e-8), -REWARD_CLIP, REWARD_CLIP)
+
+    def collect(self, n_steps: int) -> tuple[Rollout, list[dict[str, float]]]:
+        """``n_steps`` steps of every sub-env; returns the rollout and the finished episodes."""
+        if self.obs is None:
+            self._reset(seed=self.seed)
+        n, env = self.config.num_envs, self.env
+        cols: dict[str, list[np.ndarray]] = {k: [] for k in (
+            "obs", "actions", "log_probs", "values", "rewards", "terminated", "dones",
+            "next_obs", "prev_obs")}
+        finished: list[dict[str, float]] = []
+        self.actor.eval()
+        for _ in range(n_steps):
+            obs_t = torch.from_numpy(np.asarray(self.obs, dtype=np.float32))
+            actions, log_probs, values = self._sample(obs_t.to(self.device))
+            actions_np = actions.cpu().numpy()
+            next_obs, rewards, terminated, truncated, info = env.step(
+                np.clip(actions_np, -1.0, 1.0))
+            rewards = np.asarray(rewards, dtype=np.float64)
+            dones = np.logical_or(terminated, truncated)
+            true_next = np.array(next_obs, dtype=np.float32, copy=True)
+            if dones.any():
+                for i in np.flatnonzero(dones):
+                    true_next[i] = info["final_obs"][i]
+            for key, value in (("obs", self.obs), ("actions", actions_np),
+                               ("log_probs", log_probs.cpu().numpy()),
+                               ("values", values.cpu().numpy()),
+                               ("rewards", self._scale_rewards(rewards, dones)),
+                               ("terminated", terminated), ("dones", dones),
+                               ("next_obs", true_next), ("prev_obs", self.prev_obs)):
+                cols[key].append(np.asarray(value, dtype=np.float32))
+            self.global_step += n
+            self.ep_return += rewards
+            self.ep_length += 1
+            for i in np.flatnonzero(dones):
+                finished.append(self._episode_record(info, i, bool(terminated[i])))
+            self.ep_return[dones], self.ep_length[dones] = 0.0, 0
+            self.prev_obs = np.where(dones[:, None], next_obs, self.obs)
+            self.obs = np.asarray(next_obs, dtype=np.float32)
+        t = {k: torch.from_numpy(np.stack(v)) for k, v in cols.items()}
+        rollout = Rollout(**{k: v.reshape(n_steps * n, *v.shape[2:]).to(self.device)
+                             for k, v in t.items()})
+        return rollout, finished
+
+    def _episode_record(self, info: Mapping[str, Any], i: int, terminated: bool
+                        ) -> dict[str, float]:
+        self.episodes += 1
+        rec = {"step": self.global_step, "episode": self.episodes,
+               "return": float(self.ep_return[i]), "length": int(self.ep_length[i]),
+               "terminated": float(terminated)}
+        smooth, mask = info.get("smoothness"), info.get("_smoothness")
+        if isinstance(smooth, Mapping) and mask is not None and mask[i]:
+            for key in ("fluctuation", "sm"):
+                if key in smooth:
+                    rec[key] = float(smooth[key][i])
+        return rec
+
+    def advantages(self, rollout: Rollout, n_steps: int) -> None:
+        """Fill ``rollout.advantages`` and ``returns`` (GAE on the true next observations)."""
+        n, cfg = self.config.num_envs, self.config
+        next_values = self.values(rollout.next_obs).reshape(n_steps, n)
+        adv, ret = gae(rollout.rewards.reshape(n_steps, n), rollout.values.reshape(n_steps, n),
+                       next_values, rollout.terminated.reshape(n_steps, n),
+                       rollout.dones.reshape(n_steps, n), cfg.gamma, cfg.gae_lambda)
+        rollout.advantages, rollout.returns = adv.reshape(-1), ret.reshape(-1)
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def iteration(self, total_steps: int) -> list[dict[str, float]]:
+        """Collect up to ``num_steps`` steps of each sub-env, then update on them."""
+        cfg = self.config
+        remaining = total_steps - self.global_step
+        n_steps = min(cfg.num_steps, -(-remaining // cfg.num_envs))
+        self._apply_lr_schedule(total_steps)
+        rollout, finished = self.collect(n_steps)
+        self.advantages(rollout, n_steps)
+        self.actor.train()
+        self.update(rollout)
+        self._end_of_iteration(rollout)
+        return finished
+
+    def learn(self: _A, total_steps: int,
+              callback: Callable[[_A, list[dict[str, float]]], bool | None] | None = None
+              ) -> _A:
+        """Train until ``global_step >= total_steps`` (a last rollout may take up to
+        ``num_envs - 1`` steps more); ``callback`` returning False stops early."""
+        total_steps = validation.nonnegative_int(total_steps, "total_steps")
+        while self.global_step < total_steps:
+            finished = self.iteration(int(total_steps))
+            if callback is not None and callback(self, finished) is False:
+                break
+        return self
+
+    def _apply_lr_schedule(self, total_steps: int) -> None:
+        """``"linear"``: every rate at ``initial * (1 - (1 - final) * progress)`` before the
+        iteration (CleanRL's ``anneal_lr`` with ``lr_final_fraction = 0``)."""
+        cfg = self.config
+        progress = self.global_step / total_steps if total_steps > 0 else 1.0
+        for opt, lrs in zip(self._scheduled_optimizers(), self._initial_lrs, strict=True):
+            for group, lr in zip(opt.param_groups, lrs, strict=True):
+                group["lr"] = scheduled_lr(lr, cfg.lr_schedule, cfg.lr_final_fraction, progress)
+
+    # -- what training logs -------------------------------------------------------------------
+
+    def lipschitz_stats(self) -> dict[str, float]:
+        """K(x) mean / std / min / max on the latest batch (LipsNet-style actors only)."""
+        fn = getattr(self.actor, "lipschitz", None)
+        if fn is None or self._last_obs_batch is None:
+            return {}
+        with torch.no_grad():
+            k = fn(self._last_obs_batch).reshape(-1)
+        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
+                "k_min": float(k.min()), "k_max": float(k.max())}
+
+    def training_scalars(self) -> dict[str, float]:
+        return {}
+
+    # -- state --------------------------------------------------------------------------------
+
+    def _loop_state(self) -> dict[str, Any]:
+        return {
+            "gen_rng": self.gen.get_state(), "np_rng": self.rng.bit_generator.state,
+            "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
+                         "episodes": self.episodes},
+            "ep_return": self.ep_return.tolist(), "ep_length": self.ep_length.tolist(),
+            "return_acc": self.return_acc.tolist(), "return_stats": self.return_stats.tolist(),
+            "obs": None if self.obs is None else self.obs.tolist(),
+            "prev_obs": None if self.prev_obs is None else self.prev_obs.tolist(),
+            "env": pickle_env(self.env),
+        }
+
+    def _load_loop_state(self, state: Mapping[str, Any]) -> None:
+        self.gen.set_state(state["gen_rng"])
+        self.rng.bit_generator.state = state["np_rng"]
+        c = state["counters"]
+        self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
+        self.episodes = int(c["episodes"])
+        self.return_acc = np.asarray(state["return_acc"], dtype=np.float64)
+        self.return_stats = np.asarray(state["return_stats"], dtype=np.float64)
+        if state.get("env") is not None:
+            self.env = pickle.loads(state["env"])
+            self.ep_return = np.asarray(state["ep_return"], dtype=np.float64)
+            self.ep_length = np.asarray(state["ep_length"], dtype=np.int64)
+            self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
+            prev = state.get("prev_obs")
+            self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
+        else:
+            # Not picklable: new episodes from a seed fixed by the step count (deterministic,
+            # but not the uninterrupted run).
+            self._reset(seed=self.seed + self.global_step)
+            self.ep_return[:], self.ep_length[:] = 0.0, 0
