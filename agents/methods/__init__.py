@@ -20,7 +20,10 @@ from agents.methods import (  # noqa: F401  (the built-in methods register thems
     actors,
     caps,
     grad_caps,
+    jerk,
+    jerk_penalty,
     l2c2,
+    lcp,
     lipsnet_pp,
 )
 from agents.methods.base import SmoothingMethod, UpdateContext

@@ -195,5 +195,5 @@ def check_algorithm(methods: Iterable[Any], algo: str) -> None:
             type(method) if isinstance(method, SmoothingMethod) else method_class(method.name))
         if algo not in cls.algorithms:
             supported = ", ".join(sorted(cls.algorithms)) or "none"
-            raise ValueError(f"method {cls.name!r} does not support --algo {algo} (it supports: "
-                             f"{supported})")
+            raise ValueError(f"--method {cls.name} is not supported by --algo {algo} (method "
+                             f"{cls.name!r} supports: {supported})")

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from agents.algorithms import ALGORITHMS, config_fields
-from agents.methods.registry import MethodSpec, parse_methods
+from agents.methods.registry import MethodSpec, check_algorithm, parse_methods
 from agents.networks.actors import actor_spec, resolve_actor_options
 from agents.runs.presets import (
     preset_options,
@@ -152,6 +152,7 @@ class RunConfig:
         if not isinstance(self.algo_config, config_cls):
             raise ValueError(f"algo_config of --algo {self.algo} must be a "
                              f"{config_cls.__name__}, got {type(self.algo_config).__name__}")
+        check_algorithm(self.methods, self.algo)  # e.g. no smoothing method on INFADP
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"--device must be auto, cpu or cuda, got {self.device!r}")
         self.obs_noise = NoiseSpec(self.obs_noise, "--obs-noise").value

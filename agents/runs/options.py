@@ -143,6 +143,22 @@ ALGO_HELP = {
     "lr_schedule": "learning rates: constant, or linear from each configured rate down to "
                    "lr_final_fraction of it over --total-steps",
     "lr_final_fraction": "with --lr-schedule linear: the last update's rate over the first",
+    "alpha_lr": "SAC temperature learning rate", "init_alpha": "SAC initial temperature",
+    "autotune": "learn SAC's temperature for --target-entropy (--no-autotune: fixed)",
+    "target_entropy": "SAC target entropy (default: -act_dim)",
+    "target_update_interval": "updates between Polyak averages of the critic targets",
+    "log_std_hidden_sizes": "SAC log-std network widths (none: state-independent)",
+    "num_envs": "PPO sub-envs collected in lockstep (native vector envs where they exist)",
+    "num_steps": "PPO steps of each sub-env per rollout",
+    "num_minibatches": "PPO minibatches per epoch", "update_epochs": "PPO epochs per rollout",
+    "gae_lambda": "GAE lambda", "clip_coef": "PPO surrogate (and value) clip",
+    "clip_vloss": "clip the PPO value loss", "norm_adv": "normalise advantages per minibatch",
+    "ent_coef": "PPO entropy bonus", "vf_coef": "PPO value-loss weight",
+    "max_grad_norm": "PPO gradient-norm clip",
+    "target_kl": "stop PPO's epochs past this approximate KL (default: none)",
+    "normalize_obs": "PPO observation normalisation (the statistics are part of the policy)",
+    "normalize_reward": "PPO reward scaling by the running std of the discounted return",
+    "log_std_init": "PPO initial log std of the Gaussian policy",
 }
 #: Choices of string-valued algorithm fields.
 ALGO_CHOICES = {"rollout_obs": ("stored", "clean"), "lr_schedule": ("constant", "linear")}
@@ -198,7 +214,9 @@ def _algo_options() -> list[Option]:
     out = []
     for name, per_algo in config_fields().items():
         default = next(iter(per_algo.values()))
-        kind = "bool" if isinstance(default, bool) else _KINDS.get(type(default), "str")
+        # a field whose default is None (SAC's target_entropy, PPO's target_kl) takes a number
+        kind = ("bool" if isinstance(default, bool) else "float" if default is None
+                else _KINDS.get(type(default), "str"))
         shown = {(" ".join(map(str, v)) if isinstance(v, tuple) else str(v)) for v in
                  per_algo.values()}
         defaults = (f"default: {shown.pop()}" if len(shown) == 1 else "defaults: " + ", ".join(
