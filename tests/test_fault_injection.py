@@ -6,7 +6,9 @@ Two kinds of kill, both on a real training process (tiny budget, CPU):
   n-th file-system call (write fsync, rename, hard link, unlink) of its k-th checkpoint save:
   n = 0 kills before the save wrote anything (k = 1: before the first checkpoint), other n land
   inside the write of policy.pt, the hand-over to checkpoint.prev.pt, or checkpoint.pt;
-* external: ``kill -9`` from the test after a random delay.
+* external: ``kill -9`` from the test after a random delay;
+
+each for TD3, SAC and PPO (PPO on two sub-envs of the native vector env, observation noise on).
 
 Then ``--resume`` (or, with no checkpoint yet, a fresh start: the documented way out) runs to the
 end, and the result must equal the uninterrupted run's: every network weight bit for bit, the
@@ -75,11 +77,25 @@ sys.exit(main(plan["argv"]))
 """
 
 
-def train_args(out: Path, actor: str) -> list[str]:
+#: Each algorithm's tiny settings (PPO: 2 sub-envs x 25 steps a rollout, 8 rollouts).
+ALGO_ARGS = {
+    "td3": ["--random-steps", "100", "--learning-starts", "100", "--buffer-size", "1000"],
+    "sac": ["--algo", "sac", "--random-steps", "100", "--learning-starts", "100",
+            "--buffer-size", "1000", "--batch-size", "32", "--log-std-hidden-sizes", "8"],
+    "ppo": ["--algo", "ppo", "--num-envs", "2", "--num-steps", "25", "--num-minibatches", "2",
+            "--update-epochs", "2", "--obs-noise", "0.05"],
+}
+#: The networks of each algorithm's checkpoint that must come back bit for bit.
+NETS = {"td3": ("actor", "actor_target", "critic", "critic_target"),
+        "sac": ("actor", "log_std", "critic", "critic_target"),
+        "ppo": ("actor", "value", "obs_normalizer")}
+
+
+def train_args(out: Path, actor: str, algo: str = "td3") -> list[str]:
     args = ["--env", ENV, "--actor", actor, "--total-steps", str(STEPS), "--checkpoint-every",
-            str(EVERY), "--seed", "3", "--out", str(out), "--random-steps", "100",
-            "--learning-starts", "100", "--buffer-size", "1000", "--actor-hidden", "8",
-            "--critic-hidden", "8", "--eval-episodes", "1", "--no-progress", "--no-tensorboard"]
+            str(EVERY), "--seed", "3", "--out", str(out), *ALGO_ARGS[algo], "--actor-hidden",
+            "8", "--critic-hidden", "8", "--eval-episodes", "1", "--no-progress",
+            "--no-tensorboard"]
     if actor == "lipsnet-l":
         args += ["--k-hidden", "4"]
     return args
@@ -114,9 +130,8 @@ def results(out: Path) -> dict:
     with (out / "progress.csv").open() as f:
         rows = [{k: v for k, v in row.items() if k not in TIMING} for row in csv.DictReader(f)]
     evaluation = json.loads((out / "evaluation.json").read_text())["results"]
-    return {"policy": policy["actor"], "nets": {k: agent[k] for k in
-                                                ("actor", "actor_target", "critic",
-                                                 "critic_target")},
+    algo = json.loads((out / "config.json").read_text()).get("algo", "td3")
+    return {"policy": policy["actor"], "nets": {k: agent[k] for k in NETS[algo]},
             "step": agent["counters"]["global_step"], "rows": rows,
             "eval": {k: v["returns"] for k, v in evaluation.items()}}
 
@@ -138,13 +153,13 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> dict:
     cache: dict = {}
     root = tmp_path_factory.mktemp("reference")
 
-    def get(actor: str) -> dict:
-        if actor not in cache:
-            out = root / actor
-            done = run_train(train_args(out, actor))
+    def get(actor: str, algo: str = "td3") -> dict:
+        if (actor, algo) not in cache:
+            out = root / f"{algo}-{actor}"
+            done = run_train(train_args(out, actor, algo))
             assert done.returncode == 0, done.stderr[-2000:]
-            cache[actor] = results(out)
-        return cache[actor]
+            cache[actor, algo] = results(out)
+        return cache[actor, algo]
 
     return get
 
@@ -161,36 +176,41 @@ SLOW_PLANS = [{"save": 1, "call": 0},  # before the first checkpoint: a fresh st
               *_plans(2, SEED + 1)]
 
 
-def _kill_and_resume(tmp_path: Path, reference, actor: str, plan: dict) -> None:
+def _kill_and_resume(tmp_path: Path, reference, actor: str, plan: dict,
+                     algo: str = "td3") -> None:
     out = tmp_path / "run"
-    args = train_args(out, actor)
+    args = train_args(out, actor, algo)
     killed = run_train(args, plan)
     assert killed.returncode == -signal.SIGKILL, (plan, killed.returncode,
                                                   killed.stderr[-2000:])
     finish(out, args)
-    assert_same(results(out), reference(actor))
+    assert_same(results(out), reference(actor, algo))
 
 
 @pytest.mark.parametrize("plan", FAST_PLANS, ids=lambda p: f"save{p['save']}-call{p['call']}")
+@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
 def test_kill_inside_checkpointing_then_resume_equals_uninterrupted(tmp_path, reference,
-                                                                     plan):
-    _kill_and_resume(tmp_path, reference, "mlp", plan)
+                                                                     algo, plan):
+    _kill_and_resume(tmp_path, reference, "mlp", plan, algo)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("plan", SLOW_PLANS, ids=lambda p: f"save{p['save']}-call{p['call']}")
-@pytest.mark.parametrize("actor", ["mlp", "lipsnet-l"])
-def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, reference, actor,
-                                                               plan):
-    _kill_and_resume(tmp_path, reference, actor, plan)
+@pytest.mark.parametrize(("algo", "actor"), [("td3", "mlp"), ("td3", "lipsnet-l"),
+                                             ("sac", "mlp"), ("sac", "lipsnet-l"),
+                                             ("ppo", "mlp"), ("ppo", "lipsnet-l")])
+def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, reference, algo,
+                                                               actor, plan):
+    _kill_and_resume(tmp_path, reference, actor, plan, algo)
 
 
 @pytest.mark.slow
-def test_external_kill_at_random_times_then_resume(tmp_path, reference):
+@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
+def test_external_kill_at_random_times_then_resume(tmp_path, reference, algo):
     """kill -9 from outside after a random delay, twice (once during the resumed run)."""
     rng = random.Random(SEED + 2)
     out = tmp_path / "run"
-    args = train_args(out, "mlp")
+    args = train_args(out, "mlp", algo)
     for attempt in range(2):
         if attempt == 0 or not (out / CHECKPOINT_NAME).exists():
             shutil.rmtree(out, ignore_errors=True)  # no checkpoint yet: start again
@@ -210,4 +230,4 @@ def test_external_kill_at_random_times_then_resume(tmp_path, reference):
             proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=60)
     finish(out, args)
-    assert_same(results(out), reference("mlp"))
+    assert_same(results(out), reference("mlp", algo))

@@ -25,6 +25,10 @@ use of a name from this module (``import smoothgym`` stays gymnasium + numpy)::
   :class:`smoothgym.wrappers.RecordActionFluctuation` puts in ``info["smoothness"]``
   (``rollout/ep_fluctuation_mean``, ``rollout/ep_sm_mean``, ...) beside SB3's
   ``rollout/ep_rew_mean``.
+* :class:`SmoothTD3`, :class:`SmoothSAC`, :class:`SmoothPPO` with :class:`CAPSLoss`,
+  :class:`L2C2Loss`, :class:`LCPLoss`: SB3's algorithms with smoothing loss terms on the policy
+  mean (``SmoothSAC("MlpPolicy", env, smoothing=[CAPSLoss()])``;
+  :mod:`smoothgym.integrations.sb3_smoothing`).
 * :func:`to_sb3_vec_env`: a Gymnasium ``VectorEnv`` (SmoothGym's native ones from
   ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, ``SyncVectorEnv``,
   ``AsyncVectorEnv``, with any vector wrappers) as an SB3 ``VecEnv``, usable under
@@ -46,6 +50,13 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 __all__ = [
+    "CAPSLoss",  # noqa: F822 - defined on first use (module __getattr__)
+    "L2C2Loss",  # noqa: F822 - defined on first use (module __getattr__)
+    "LCPLoss",  # noqa: F822 - defined on first use (module __getattr__)
+    "SmoothPPO",  # noqa: F822 - defined on first use (module __getattr__)
+    "SmoothSAC",  # noqa: F822 - defined on first use (module __getattr__)
+    "SmoothTD3",  # noqa: F822 - defined on first use (module __getattr__)
+    "SmoothingLoss",  # noqa: F822 - defined on first use (module __getattr__)
     "GymnasiumVecEnv",  # noqa: F822 - defined on first use (module __getattr__)
     "LipsNetSACPolicy",  # noqa: F822 - defined on first use (module __getattr__)
     "LipsNetTD3Policy",  # noqa: F822 - defined on first use (module __getattr__)
@@ -69,10 +80,20 @@ _FINAL_KEYS = ("final_obs", "_final_obs", "final_info", "_final_info")
 _built = False
 
 
+#: The smoothing loss terms on SB3's algorithms (:mod:`smoothgym.integrations.sb3_smoothing`).
+_SMOOTHING = ("CAPSLoss", "L2C2Loss", "LCPLoss", "SmoothingLoss", "SmoothPPO", "SmoothSAC",
+              "SmoothTD3", "SmoothingReplayBuffer", "SmoothingRolloutBuffer")
+
+
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         _build()
         return globals()[name]
+    if name in _SMOOTHING:
+        _require_sb3()
+        from smoothgym.integrations import sb3_smoothing
+
+        return getattr(sb3_smoothing, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
