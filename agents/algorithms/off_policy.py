@@ -308,7 +308,8 @@ class OffPolicyAgent(DeterministicActing):
         cfg, env, rng = self.config, self.env, self.rng
         if self.obs is None:
             self._reset(seed=self.seed)
-        self.actor.eval()
+        if self.actor.training:  # (a module's train() / eval() walks all its submodules)
+            self.actor.eval()
         finished: list[dict[str, float]] = []
         for _ in range(n_steps):
             if self.global_step < cfg.random_steps:
@@ -351,7 +352,8 @@ class OffPolicyAgent(DeterministicActing):
         n_updates = self._gradient_steps(n)
         if len(self.buffer) >= max(cfg.learning_starts, 1) and n_updates > 0:
             self._apply_lr_schedule(total_steps)
-            self.actor.train()
+            if not self.actor.training:
+                self.actor.train()
             self.update(n_updates)
         return finished
 

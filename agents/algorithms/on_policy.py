@@ -15,8 +15,9 @@ Conventions (those of CleanRL's ``ppo_continuous_action.py`` and SB3's ``PPO``):
   ``delta_t = r_t + gamma (1 - terminated_t) V(s'_t) - V(s_t)`` with ``s'_t`` the true next
   observation, and ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}`` (GAE, Schulman et al.
   2016), where ``done`` is the end of an episode, by termination or truncation;
-* the agent acts in normalised units [-1, 1] (``RescaleAction`` onto the env's bounds, as TD3);
-  the sampled Gaussian action is stored unclipped and sent clipped to [-1, 1];
+* the agent acts in normalised units [-1, 1], mapped affinely onto the env's bounds when sent
+  (as TD3's ``RescaleAction(-1, 1)``); the sampled Gaussian action is stored unclipped and sent
+  clipped to [-1, 1];
 * rewards can be scaled by the running standard deviation of the discounted return
   (``normalize_reward``: Gymnasium's ``NormalizeReward``, which CleanRL uses) and clipped to
   [-10, 10]; the episode records hold the env's own rewards;
@@ -81,22 +82,25 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor,
         terminated: torch.Tensor, dones: torch.Tensor, gamma: float, lam: float
         ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(advantages, returns)`` of ``(T, N)`` rollouts (module doc): bootstrapped from
-    ``next_values`` except where ``terminated``, the recursion cut where ``dones``."""
-    deltas = rewards + gamma * (1.0 - terminated) * next_values - values
-    advantages = torch.zeros_like(rewards)
-    last = torch.zeros_like(rewards[0])
-    for t in range(rewards.shape[0] - 1, -1, -1):
-        last = deltas[t] + gamma * lam * (1.0 - dones[t]) * last
+    ``next_values`` except where ``terminated``, the recursion cut where ``dones``.
+    (The backward recursion runs in NumPy: T small steps, cheaper than as tensor ops.)"""
+    deltas = (rewards + gamma * (1.0 - terminated) * next_values - values).cpu().numpy()
+    keep = (gamma * lam * (1.0 - dones)).cpu().numpy()
+    advantages = np.empty_like(deltas)
+    last = np.zeros_like(deltas[0])
+    for t in range(deltas.shape[0] - 1, -1, -1):
+        last = deltas[t] + keep[t] * last
         advantages[t] = last
-    return advantages, advantages + values
+    adv = torch.from_numpy(advantages).to(values.device)
+    return adv, adv + values
 
 
 class OnPolicyAgent(DeterministicActing):
     """The rollout loop of an on-policy agent (module doc).
 
     A subclass's ``__init__`` sets ``config`` (with ``num_envs``, ``num_steps``, ``gamma``,
-    ``gae_lambda``), ``env`` (the vector env in normalised action units), ``obs_dim`` /
-    ``act_dim``, ``action_space``, ``device``, ``actor``, ``rng``, ``gen``, ``seed``, then calls
+    ``gae_lambda``), ``env`` (the vector env), ``obs_dim`` / ``act_dim``, ``action_space``
+    (the env's own bounds), ``device``, ``actor``, ``rng``, ``gen``, ``seed``, then calls
     :meth:`_init_loop`; it defines :meth:`_sample`, :meth:`values`, :meth:`update` and
     :meth:`_scheduled_optimizers`.
     """
@@ -111,6 +115,9 @@ class OnPolicyAgent(DeterministicActing):
 
     def _init_loop(self) -> None:
         n = self.config.num_envs
+        space = self.action_space  # the env's own bounds: the agent acts in [-1, 1]
+        self._action_low = np.asarray(space.low, dtype=np.float64)
+        self._action_half = (np.asarray(space.high, dtype=np.float64) - self._action_low) / 2
         self.obs: np.ndarray | None = None  # (N, obs_dim), None before the first reset
         self.prev_obs: np.ndarray | None = None
         self.global_step = 0
@@ -127,8 +134,8 @@ class OnPolicyAgent(DeterministicActing):
 
     # -- what the algorithm defines -----------------------------------------------------------
 
-    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(actions, log_probs, values)`` for observations ``(N, obs_dim)`` (no grad)."""
+    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(actions, log_probs)`` for observations ``(N, obs_dim)`` (no grad)."""
         raise NotImplementedError  # pragma: no cover - agents define it
 
     def values(self, obs: torch.Tensor) -> torch.Tensor:
@@ -166,45 +173,56 @@ class OnPolicyAgent(DeterministicActing):
         return np.clip(rewards / np.sqrt(var + 1e-8), -REWARD_CLIP, REWARD_CLIP)
 
     def collect(self, n_steps: int) -> tuple[Rollout, list[dict[str, float]]]:
-        """``n_steps`` steps of every sub-env; returns the rollout and the finished episodes."""
+        """``n_steps`` steps of every sub-env; returns the rollout and the finished episodes.
+
+        The values of the rollout's observations are computed after it, in one batch (the
+        networks do not change during a rollout).
+        """
         if self.obs is None:
             self._reset(seed=self.seed)
         n, env = self.config.num_envs, self.env
-        cols: dict[str, list[np.ndarray]] = {k: [] for k in (
-            "obs", "actions", "log_probs", "values", "rewards", "terminated", "dones",
-            "next_obs", "prev_obs")}
+        obs_dim, act_dim = self.obs_dim, self.act_dim
+        buf = {key: np.empty((n_steps, n, width), dtype=np.float32) for key, width in (
+            ("obs", obs_dim), ("next_obs", obs_dim), ("prev_obs", obs_dim),
+            ("actions", act_dim))}
+        flat = {key: np.empty((n_steps, n), dtype=np.float32) for key in (
+            "log_probs", "rewards", "terminated", "dones")}
+        low, half = self._action_low, self._action_half
         finished: list[dict[str, float]] = []
         self.actor.eval()
-        for _ in range(n_steps):
-            obs_t = torch.from_numpy(np.asarray(self.obs, dtype=np.float32))
-            actions, log_probs, values = self._sample(obs_t.to(self.device))
-            actions_np = actions.cpu().numpy()
+        for t in range(n_steps):
+            buf["obs"][t], buf["prev_obs"][t] = self.obs, self.prev_obs
+            actions, log_probs = self._sample(torch.from_numpy(buf["obs"][t]).to(self.device))
+            buf["actions"][t] = actions.cpu().numpy()
+            flat["log_probs"][t] = log_probs.cpu().numpy()
+            # [-1, 1] onto the env's bounds, as RescaleAction(-1, 1) (clipped first)
+            sent = low + (np.clip(buf["actions"][t], -1.0, 1.0) + 1.0) * half
             next_obs, rewards, terminated, truncated, info = env.step(
-                np.clip(actions_np, -1.0, 1.0))
+                sent.astype(self.action_space.dtype))
             rewards = np.asarray(rewards, dtype=np.float64)
             dones = np.logical_or(terminated, truncated)
-            true_next = np.array(next_obs, dtype=np.float32, copy=True)
+            buf["next_obs"][t] = next_obs
             if dones.any():
                 for i in np.flatnonzero(dones):
-                    true_next[i] = info["final_obs"][i]
-            for key, value in (("obs", self.obs), ("actions", actions_np),
-                               ("log_probs", log_probs.cpu().numpy()),
-                               ("values", values.cpu().numpy()),
-                               ("rewards", self._scale_rewards(rewards, dones)),
-                               ("terminated", terminated), ("dones", dones),
-                               ("next_obs", true_next), ("prev_obs", self.prev_obs)):
-                cols[key].append(np.asarray(value, dtype=np.float32))
+                    buf["next_obs"][t, i] = info["final_obs"][i]
+            flat["rewards"][t] = self._scale_rewards(rewards, dones)
+            flat["terminated"][t], flat["dones"][t] = terminated, dones
             self.global_step += n
             self.ep_return += rewards
             self.ep_length += 1
             for i in np.flatnonzero(dones):
                 finished.append(self._episode_record(info, i, bool(terminated[i])))
             self.ep_return[dones], self.ep_length[dones] = 0.0, 0
+            next_obs = np.asarray(next_obs, dtype=np.float32)
             self.prev_obs = np.where(dones[:, None], next_obs, self.obs)
-            self.obs = np.asarray(next_obs, dtype=np.float32)
-        t = {k: torch.from_numpy(np.stack(v)) for k, v in cols.items()}
-        rollout = Rollout(**{k: v.reshape(n_steps * n, *v.shape[2:]).to(self.device)
-                             for k, v in t.items()})
+            self.obs = next_obs
+        size = n_steps * n
+        t_ = {k: torch.from_numpy(v.reshape(size, -1)).to(self.device) for k, v in buf.items()}
+        f_ = {k: torch.from_numpy(v.reshape(size)).to(self.device) for k, v in flat.items()}
+        rollout = Rollout(obs=t_["obs"], actions=t_["actions"], log_probs=f_["log_probs"],
+                          values=self.values(t_["obs"]), rewards=f_["rewards"],
+                          terminated=f_["terminated"], dones=f_["dones"],
+                          next_obs=t_["next_obs"], prev_obs=t_["prev_obs"])
         return rollout, finished
 
     def _episode_record(self, info: Mapping[str, Any], i: int, terminated: bool

@@ -161,7 +161,8 @@ class PPO(OnPolicyAgent):
             ``wrap_env(training=True)``; or a factory ``() -> gym.Env`` of the single training
             env (e.g. ``lambda: make_env(env_id)``), vectorised here with ``SyncVectorEnv``
             after each method's single-env ``wrap_env`` (needed by methods that wrap single envs
-            only, e.g. LipsNet++'s frame stack). Then ``RescaleAction(-1, 1)``.
+            only, e.g. LipsNet++'s frame stack). The agent acts in [-1, 1], mapped affinely onto
+            the env's bounds when sent (as ``RescaleAction(-1, 1)``).
         actor, actor_options, seed, methods, device: as :class:`agents.algorithms.td3.TD3`'s;
             the actor is the policy's mean.
         config: PPO hyperparameters (:class:`PPOConfig`).
@@ -186,9 +187,9 @@ class PPO(OnPolicyAgent):
         check_algorithm(self.methods, self.algo)
         self.device = resolve_device(device)
         envs = self._vectorise(env)
-        #: the env's own action space (the agent acts in [-1, 1], RescaleAction maps onto it)
+        #: the env's own action space (the agent acts in [-1, 1], mapped onto it when sent)
         self.action_space = _check_box(envs)
-        self.env = _normalised_vector_actions(envs)
+        self.env = envs
         self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
         self.actor_options = (resolve_actor_options(actor, actor_options)
                               if isinstance(actor, str) else dict(actor_options or {}))
@@ -275,11 +276,15 @@ class PPO(OnPolicyAgent):
         return super().policy(obs)
 
     @torch.no_grad()
-    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``a = mean + std * eps``, ``eps`` from ``rng``; ``log pi(a) = sum_j (-eps_j^2 / 2
+        - log std_j) - act_dim log(2 pi) / 2`` (:func:`gaussian_log_prob` at ``a``)."""
         mean = self.policy_net(obs)
         eps = torch.from_numpy(self.rng.standard_normal(mean.shape).astype(np.float32))
-        actions = mean + self.log_std.exp() * eps.to(self.device)
-        return actions, gaussian_log_prob(actions, mean, self.log_std), self.values(obs)
+        eps = eps.to(self.device)
+        actions = mean + self.log_std.exp() * eps
+        log_probs = (-0.5 * eps.square() - self.log_std - _HALF_LOG_2PI).sum(dim=-1)
+        return actions, log_probs
 
     @torch.no_grad()
     def values(self, obs: torch.Tensor) -> torch.Tensor:
@@ -294,48 +299,60 @@ class PPO(OnPolicyAgent):
         return [self.optimizer]
 
     def update(self, rollout: Rollout) -> None:
-        """``update_epochs`` passes of clipped-surrogate minibatch updates (module doc)."""
+        """``update_epochs`` passes of clipped-surrogate minibatch updates (module doc).
+
+        The rollout's columns are gathered into one ``(T * N, F)`` table, so that a minibatch
+        is one indexing (the methods' columns only when there are methods).
+        """
         cfg = self.config
         size = rollout.obs.shape[0]
         mb = max(size // cfg.num_minibatches, 1)
+        cols = [rollout.obs, rollout.actions, rollout.log_probs[:, None],
+                rollout.advantages[:, None], rollout.returns[:, None], rollout.values[:, None]]
+        if self.methods:
+            cols += [rollout.next_obs, rollout.prev_obs, rollout.rewards[:, None],
+                     rollout.terminated[:, None]]
+        table = torch.cat(cols, dim=1)
+        widths = [c.shape[1] for c in cols]
         for _ in range(cfg.update_epochs):
             order = torch.randperm(size, generator=self.gen).to(self.device)
             approx_kl = torch.zeros(())
             for start in range(0, size - mb + 1, mb):
-                idx = order[start:start + mb]
-                batch = Batch(rollout.obs[idx], rollout.actions[idx], rollout.rewards[idx],
-                              rollout.terminated[idx], rollout.next_obs[idx],
-                              rollout.prev_obs[idx])
-                ctx = UpdateContext(self.policy_net, self.critic, batch, None, self.gen,
-                                    self.algo)
-                ctx.actions = mean = self.policy_net(batch.obs)
-                logp = gaussian_log_prob(batch.actions, mean, self.log_std)
-                log_ratio = logp - rollout.log_probs[idx]
+                obs, actions, old_logp, adv, ret, v_old, *extra = table[
+                    order[start:start + mb]].split(widths, dim=1)
+                mean = self.policy_net(obs)
+                logp = gaussian_log_prob(actions, mean, self.log_std)
+                log_ratio = logp - old_logp[:, 0]
                 ratio = log_ratio.exp()
-                adv = rollout.advantages[idx]
+                adv = adv[:, 0]
                 if cfg.norm_adv and adv.numel() > 1:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(
                     1.0 - cfg.clip_coef, 1.0 + cfg.clip_coef)).mean()
 
-                v = self.critic(batch.obs)[0, :, 0]
-                ret, v_old = rollout.returns[idx], rollout.values[idx]
+                v = self.critic(obs)[0, :, 0]
+                ret, v_old = ret[:, 0], v_old[:, 0]
                 v_loss = (v - ret).square()
                 if cfg.clip_vloss:
                     v_clipped = v_old + (v - v_old).clamp(-cfg.clip_coef, cfg.clip_coef)
                     v_loss = torch.max(v_loss, (v_clipped - ret).square())
-                v_loss = 0.5 * v_loss.mean()
-                entropy = (self.log_std + 0.5 + _HALF_LOG_2PI).sum()
-
-                critic_loss = v_loss
-                for term in self._method_terms("critic_loss", ctx):
-                    critic_loss = critic_loss + term
-                loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * critic_loss
-                for term in self._method_terms("actor_loss", ctx):
-                    loss = loss + term
+                critic_loss = v_loss = 0.5 * v_loss.mean()
+                loss = pg_loss
+                if cfg.ent_coef > 0:  # the Gaussian's entropy: sum_j log std_j + const
+                    loss = loss - cfg.ent_coef * (self.log_std + 0.5 + _HALF_LOG_2PI).sum()
+                if self.methods:
+                    next_obs, prev_obs, rewards, terminated = extra
+                    ctx = UpdateContext(self.policy_net, self.critic,
+                                        Batch(obs, actions, rewards, terminated, next_obs,
+                                              prev_obs), mean, self.gen, self.algo)
+                    for term in self._method_terms("critic_loss", ctx):
+                        critic_loss = critic_loss + term
+                    for term in self._method_terms("actor_loss", ctx):
+                        loss = loss + term
+                loss = loss + cfg.vf_coef * critic_loss
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                nn.utils.clip_grad_norm_(self._params, cfg.max_grad_norm)
+                nn.utils.clip_grad_norm_(self._params, cfg.max_grad_norm, foreach=True)
                 self.optimizer.step()
                 self.n_updates += 1
                 with torch.no_grad():
@@ -344,8 +361,8 @@ class PPO(OnPolicyAgent):
                 break
         self.last_losses = {"policy": pg_loss.detach(), "value": v_loss.detach(),
                             "approx_kl": approx_kl.detach()}
-        self._last_obs_batch = (self.obs_normalizer(batch.obs) if cfg.normalize_obs
-                                else batch.obs).detach()
+        self._last_obs_batch = (self.obs_normalizer(obs) if cfg.normalize_obs
+                                else obs).detach()
 
     def _method_terms(self, hook: str, ctx: UpdateContext) -> list[torch.Tensor]:
         return [t for t in (getattr(m, hook)(ctx) for m in self.methods) if t is not None]
@@ -397,14 +414,3 @@ def _check_box(envs: gym.vector.VectorEnv) -> Any:
             np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
         raise ValueError(f"PPO needs a bounded 1-D Box action space, got {space}")
     return space
-
-
-def _normalised_vector_actions(envs: gym.vector.VectorEnv) -> gym.vector.VectorEnv:
-    """``RescaleAction(-1, 1)`` (vector) unless the bounds already are [-1, 1]."""
-    from gymnasium.wrappers.vector import RescaleAction
-
-    space = envs.single_action_space
-    if np.all(space.low == -1.0) and np.all(space.high == 1.0):
-        return envs
-    return RescaleAction(envs, np.full(space.shape, -1.0, space.dtype),
-                         np.full(space.shape, 1.0, space.dtype))

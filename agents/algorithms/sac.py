@@ -175,7 +175,7 @@ class SAC(ActorCriticAgent):
                                     else cfg.target_entropy)
         self.log_alpha = torch.tensor([math.log(cfg.init_alpha)], device=self.device,
                                       requires_grad=cfg.autotune)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, fused=True)
         self._critic_params = list(self.critic.parameters())
         self._online = self._critic_params
         self._target = list(self.critic_target.parameters())
@@ -189,8 +189,8 @@ class SAC(ActorCriticAgent):
         self._obs_np[0] = obs
         x = self._obs_t.to(self.device)
         eps = torch.from_numpy(self.rng.standard_normal(self.act_dim).astype(np.float32))
-        a, _ = squashed_sample(self.actor(x), self.log_std(x), eps.to(self.device)[None])
-        return a[0].cpu().numpy()
+        mu = torch.atanh(self.actor(x).clamp_(-_ATANH_LIMIT, _ATANH_LIMIT))
+        return torch.tanh(mu + self.log_std(x).exp() * eps.to(self.device))[0].cpu().numpy()
 
     @property
     def alpha(self) -> float:
@@ -212,25 +212,33 @@ class SAC(ActorCriticAgent):
     def update(self, n_updates: int) -> None:
         """``n_updates`` gradient steps: critic, actor and temperature, then the targets.
 
-        The iteration's minibatches and the draws ``eps`` of the target's and the actor's
+        The iteration's minibatches and the draws ``eps`` of the actor's and the target's
         actions are taken up front, one random call each (the buffer does not change during
-        the updates: the same distribution as drawing them one by one).
+        the updates: the same distribution as drawing them one by one). With LipsNet, its
+        penalty's mean K(x)^2 runs over both s and s' (the states of the one policy call).
         """
         if n_updates <= 0:
             return
         cfg, buf = self.config, self.buffer
-        self.actor.train()
+        if not self.actor.training:
+            self.actor.train()
         all_rows = buf.sample_rows(n_updates, cfg.batch_size, self.gen).to(self.device)
-        all_eps = torch.randn((n_updates, 2, cfg.batch_size, self.act_dim),
-                              generator=self.gen).to(self.device)
+        b = cfg.batch_size
+        all_eps = torch.randn((n_updates, 2 * b, self.act_dim), generator=self.gen
+                              ).to(self.device)
         for i in range(n_updates):
             batch = buf.split(all_rows[i])
             alpha = self.log_alpha.detach().exp()
             ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen, self.algo)
+            # The policy on s (the actor's loss) and on s' (the target) in one call: the actor
+            # does not change before its own step, so these are the values of two calls.
+            means, actions, logps = self.sample(torch.cat([batch.obs, batch.next_obs]),
+                                                all_eps[i])
+            ctx.actions, a_pi, logp = means[:b], actions[:b], logps[:b]
 
             # critic: 0.5 sum_j MSE(Q_j(s, a), y), y the soft clipped double-Q target
             with torch.no_grad():
-                _, next_a, next_logp = self.sample(batch.next_obs, all_eps[i, 0])
+                next_a, next_logp = actions[b:], logps[b:]
                 next_q = self.critic_target(batch.next_obs, next_a).amin(dim=0)
                 target = batch.rewards + cfg.gamma * (1.0 - batch.terminated) * (
                     next_q - alpha * next_logp)
@@ -243,29 +251,32 @@ class SAC(ActorCriticAgent):
             self.critic_opt.step()
             self.n_updates += 1
 
-            # actor: mean(alpha log pi - min_j Q_j(s, a~)), the critic frozen meanwhile
+            # actor: mean(alpha log pi - min_j Q_j(s, a~)), the critic frozen meanwhile; and
+            # the temperature: -mean(log_alpha (log pi + H_target)). The two losses share no
+            # parameter (alpha enters the actor's detached, log pi the temperature's), so one
+            # backward of their sum gives each its own gradient.
             for p in self._critic_params:
                 p.requires_grad_(False)
             try:
-                ctx.actions, a_pi, logp = self.sample(batch.obs, all_eps[i, 1])
                 q_pi = self.critic(batch.obs, a_pi).amin(dim=0)
                 actor_loss = (alpha * logp - q_pi).mean()
                 for term in self._method_terms("actor_loss", ctx):
                     actor_loss = actor_loss + term
+                loss = actor_loss
+                if cfg.autotune:
+                    alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)
+                                   ).mean()
+                    loss = loss + alpha_loss
+                    self.alpha_opt.zero_grad(set_to_none=True)
                 self.actor_opt.zero_grad(set_to_none=True)
-                actor_loss.backward()
+                loss.backward()
                 self.actor_opt.step()
+                if cfg.autotune:
+                    self.alpha_opt.step()
+                    self.last_losses["alpha"] = alpha_loss.detach()
             finally:
                 for p in self._critic_params:
                     p.requires_grad_(True)
-
-            # temperature: -mean(log_alpha (log pi + H_target))
-            if cfg.autotune:
-                alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-                self.alpha_opt.zero_grad(set_to_none=True)
-                alpha_loss.backward()
-                self.alpha_opt.step()
-                self.last_losses["alpha"] = alpha_loss.detach()
 
             if self.n_updates % cfg.target_update_interval == 0:
                 with torch.no_grad():
