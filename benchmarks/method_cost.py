@@ -1,6 +1,17 @@
-"""Cost of each smoothing method per TD3 update, as a ratio to a plain autograd TD3 update.
+"""Cost of each smoothing method per TD3 update, as a ratio to a plain autograd TD3 update; and
+with ``--agents``, per update of our TD3, SAC and PPO themselves.
 
     python benchmarks/method_cost.py              # batch 100, double-integrator sizes
+    python benchmarks/method_cost.py --agents     # every method x agents.TD3 / SAC / PPO
+
+``--agents``: each (algorithm, method) pair is a real agent on the double integrator (the
+method's wrappers, actor and buffer fields as in training; LipsNet++ on its 20-step window);
+TD3 and SAC with their default sizes and batch (100 / 256) after 1000 random steps, timed over
+``agent.update(n)`` (one gradient step each: TD3's critic step, with the actor step every
+second one; SAC's critic, actor and temperature step); PPO on 8 sub-envs x 32 steps with
+minibatches of 64, timed over ``agent.update(rollout)`` on one collected rollout, per minibatch
+step. The reward penalties and the action filter change no update (their cost is per env step,
+the table below).
 
 One "update" here is one critic step and one actor step of a lean autograd TD3 written into
 this script (target policy smoothing, twin critics as one batched module, Adam), on random
@@ -169,13 +180,76 @@ def wrapper_step_cost(steps: int, rounds: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in samples.items()}
 
 
+AGENT_METHODS = ("none", "caps", "l2c2", "grad-caps", "lcp", "jerk", "action-penalty",
+                 "jerk-penalty", "action-filter", "mlp-sn", "lipsnet-g", "lipsnet-l",
+                 "lipsnet++")
+
+
+def agent_timer(algo: str, method: str) -> Callable[[int], float]:
+    """A function ``n -> CPU seconds per update`` of one (algorithm, method) agent."""
+    from agents.algorithms import ALGORITHMS
+    from agents.algorithms.envs import make_env
+
+    agent_cls, config_cls = ALGORITHMS[algo].classes()
+    specs = [] if method == "none" else methods.make_methods([method])
+    env_id = "SmoothGym/DoubleIntegrator-v0"
+    if algo == "ppo":
+        cfg = config_cls(num_envs=8, num_steps=32, num_minibatches=4, update_epochs=1)
+        agent = agent_cls(agent_cls.training_env(env_id, None, cfg, specs), "mlp", None, cfg,
+                          methods=specs)
+        rollout, _ = agent.collect(cfg.num_steps)
+        agent.advantages(rollout, cfg.num_steps)
+        agent.actor.train()
+
+        def run(n: int) -> float:
+            t0 = time.process_time()
+            for _ in range(n):
+                agent.update(rollout)
+            return (time.process_time() - t0) / (n * cfg.num_minibatches)
+        return run
+    cfg = config_cls(random_steps=1000, learning_starts=1000, buffer_size=5000)
+    agent = agent_cls(make_env(env_id), "mlp", None, cfg, methods=specs)
+    agent.learn(1000)
+    agent.actor.train()
+
+    def run(n: int) -> float:
+        t0 = time.process_time()
+        agent.update(n)
+        return (time.process_time() - t0) / n
+    return run
+
+
+def agents_table(algos: list[str], updates: int, rounds: int) -> None:
+    """Median CPU ms per update of every method on every algorithm, and the ratio to none."""
+    timers = {(a, m): agent_timer(a, m) for a in algos for m in AGENT_METHODS}
+    for timer in timers.values():
+        timer(5)  # warm up
+    samples: dict[tuple[str, str], list[float]] = {k: [] for k in timers}
+    for _ in range(rounds):
+        for key, timer in timers.items():
+            samples[key].append(timer(updates))
+    med = {k: statistics.median(v) * 1e3 for k, v in samples.items()}
+    print(f"agents on SmoothGym/DoubleIntegrator-v0: {rounds} interleaved rounds x {updates} "
+          f"updates; median CPU ms per update (x the same algorithm without a method)")
+    print("| method | " + " | ".join(algos) + " |")
+    print("|---|" + "---|" * len(algos))
+    for m in AGENT_METHODS:
+        cells = [f"{med[a, m]:.2f} ({med[a, m] / med[a, 'none']:.2f}x)" for a in algos]
+        print(f"| {m} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--updates", type=int, default=100, help="updates per variant per round")
     p.add_argument("--rounds", type=int, default=7, help="interleaved rounds")
     p.add_argument("--env-steps", type=int, default=2000, help="env steps per wrapper round")
+    p.add_argument("--agents", nargs="*", default=None, metavar="ALGO",
+                   help="time every method on these agents (none given: td3 sac ppo)")
     args = p.parse_args()
     torch.set_num_threads(1)
+    if args.agents is not None:
+        agents_table(args.agents or ["td3", "sac", "ppo"], args.updates, args.rounds)
+        return
     agents = {name: build() for name, build in variants().items()}
     for agent in agents.values():  # warm up (allocator, first-call dispatch)
         time_updates(agent, 10)
