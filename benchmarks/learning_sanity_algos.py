@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu0, t0 = time.process_time(), time.perf_counter()
         next_eval = args.eval_every
 
-        def callback(a: object, _: object) -> bool:
+        def callback(a: object, _: object, curve: list = curve, seed: int = seed) -> bool:
             nonlocal next_eval
             if a.global_step >= next_eval:
                 r = evaluate_policy(a.predict, args.env, episodes=5, seed=EVAL_SEED + 500)

@@ -156,14 +156,19 @@ def scheduled_lr(initial: float, schedule: str, final_fraction: float, progress:
 
 
 class DeterministicActing:
-    """``policy`` / ``predict`` for an agent with ``actor``, ``action_space`` and ``_act(obs)``.
+    """``policy`` / ``predict`` for an agent with ``actor``, ``action_space`` and ``_act(obs)``,
+    and what every agent shares around its policy: the common arguments, the methods' loss
+    terms, the checkpoint identity, the logged K(x) statistics.
 
-    Shared by TD3 and the model-based agents: both act in normalised units [-1, 1] and map them
-    affinely onto the env's bounds, as ``RescaleAction`` does.
+    Shared by TD3, SAC, PPO and the model-based agents: all act in normalised units [-1, 1] and
+    map them affinely onto the env's bounds, as ``RescaleAction`` does.
     """
 
     actor: nn.Module
     action_space: Any
+    config: Any
+    methods: list[Any]
+    _last_obs_batch: torch.Tensor | None = None
 
     def _act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - agents define it
         raise NotImplementedError
@@ -182,6 +187,55 @@ class DeterministicActing:
         space = self.action_space
         a = self.policy(np.asarray(obs, dtype=np.float32))
         return (space.low + (a + 1.0) * 0.5 * (space.high - space.low)).astype(space.dtype)
+
+    def _init_common(self, actor: Any, actor_options: Mapping[str, Any] | None, seed: int,
+                     methods: Sequence[Any], device: str | torch.device) -> None:
+        """``seed``, ``methods`` (checked, and against the agent's ``algo``), ``device``,
+        ``actor_name`` and the resolved ``actor_options`` (TD3, SAC, PPO)."""
+        self.seed = validation.nonnegative_int(seed, "seed")
+        self.methods = list(methods)
+        for m in self.methods:
+            if not isinstance(m, SmoothingMethod):
+                raise TypeError(f"methods must be SmoothingMethod instances, got {m!r}")
+        check_algorithm(self.methods, getattr(self, "algo", ""))
+        self.device = resolve_device(device)
+        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
+        self.actor_options = (resolve_actor_options(actor, actor_options)
+                              if isinstance(actor, str) else dict(actor_options or {}))
+
+    def _identity(self) -> dict[str, Any]:
+        """What a checkpoint must agree on to be loaded into this agent."""
+        return {"config": self.config.to_dict(), "actor_name": self.actor_name,
+                "actor_options": jsonable(self.actor_options),
+                "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)}
+
+    def _method_terms(self, hook: str, ctx: Any) -> list[torch.Tensor]:
+        """The non-None results of every method's ``hook(ctx)`` (summed into the loss)."""
+        terms = []
+        for m in self.methods:
+            term = getattr(m, hook)(ctx)
+            if term is not None:
+                terms.append(term)
+        return terms
+
+    def lipschitz_stats(self) -> dict[str, float]:
+        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
+        fn = getattr(self.actor, "lipschitz", None)
+        if fn is None or self._last_obs_batch is None:
+            return {}
+        try:
+            with torch.no_grad():
+                k = fn(self._last_obs_batch).reshape(-1)
+        except (AttributeError, NotImplementedError):
+            return {}
+        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
+                "k_min": float(k.min()), "k_max": float(k.max())}
+
+    def training_scalars(self) -> dict[str, float]:
+        """The algorithm's own training scalars beyond losses and K(x) (logged by
+        ``agents.train`` to progress.csv and TensorBoard); none by default."""
+        return {}
+
 
     def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
         """ValueError unless ``state`` has ``mine``'s values (the run's identity).
@@ -399,26 +453,6 @@ class OffPolicyAgent(DeterministicActing):
             for group, lr in zip(opt.param_groups, lrs, strict=True):
                 group["lr"] = lr
 
-    # -- what training logs -------------------------------------------------------------------
-
-    def lipschitz_stats(self) -> dict[str, float]:
-        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
-        fn = getattr(self.actor, "lipschitz", None)
-        if fn is None or self._last_obs_batch is None:
-            return {}
-        try:
-            with torch.no_grad():
-                k = fn(self._last_obs_batch).reshape(-1)
-        except (AttributeError, NotImplementedError):
-            return {}
-        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
-                "k_min": float(k.min()), "k_max": float(k.max())}
-
-    def training_scalars(self) -> dict[str, float]:
-        """The algorithm's own training scalars beyond losses and K(x) (logged by
-        ``agents.train`` to progress.csv and TensorBoard); none by default."""
-        return {}
-
     # -- state --------------------------------------------------------------------------------
 
     def _load_networks(self, state: Mapping[str, Any], names: tuple[str, ...]) -> None:
@@ -479,23 +513,13 @@ class ActorCriticAgent(OffPolicyAgent):
                seed: int, methods: Sequence[Any], device: str | torch.device) -> None:
         """Check the methods, wrap the env, build the actor (seeded) and the loop's state
         before the critic (sets everything but ``critic``, ``buffer`` and the optimizers)."""
-        seed = validation.nonnegative_int(seed, "seed")
-        self.methods = list(methods)
-        for m in self.methods:
-            if not isinstance(m, SmoothingMethod):
-                raise TypeError(f"methods must be SmoothingMethod instances, got {m!r}")
-        check_algorithm(self.methods, self.algo)
-        self.device = resolve_device(device)
+        self._init_common(actor, actor_options, seed, methods, device)
         check_single_env(env, self.algo.upper())
         env = apply_methods(env, self.methods, training=True)
         #: the env's own action space (the agent acts in [-1, 1], RescaleAction maps onto it)
         self.action_space = check_action_space(env, getattr(env.spec, "id", "env"))
         self._base_env = float_observations(env)
         self.env = normalised_actions(self._base_env)
-        self.seed = int(seed)
-        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
-        self.actor_options = (resolve_actor_options(actor, actor_options)
-                              if isinstance(actor, str) else dict(actor_options or {}))
         self.obs_dim = int(self.env.observation_space.shape[0])
         self.act_dim = int(self.env.action_space.shape[0])
         torch.manual_seed(self.seed)
@@ -534,20 +558,6 @@ class ActorCriticAgent(OffPolicyAgent):
         prev = state.get("prev_obs", state["obs"])
         self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
 
-    def _method_terms(self, hook: str, ctx: Any) -> list[torch.Tensor]:
-        """The non-None results of every method's ``hook(ctx)`` (summed into the loss)."""
-        terms = []
-        for m in self.methods:
-            term = getattr(m, hook)(ctx)
-            if term is not None:
-                terms.append(term)
-        return terms
-
-    def _identity(self) -> dict[str, Any]:
-        """What a checkpoint must agree on to be loaded into this agent."""
-        return {"config": self.config.to_dict(), "actor_name": self.actor_name,
-                "actor_options": jsonable(self.actor_options),
-                "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)}
 
 
 def resolve_device(device: str | torch.device) -> torch.device:

@@ -95,6 +95,15 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor,
     return adv, adv + values
 
 
+def pickle_vector_env(envs: gym.vector.VectorEnv) -> bytes | None:
+    """:func:`~agents.algorithms.off_policy.pickle_env` for a vector env: None also when a
+    ``SyncVectorEnv``'s sub-env would unpickle by re-running its constructor (``EzPickle``)."""
+    subs = getattr(envs.unwrapped, "envs", None) or ()
+    if any(isinstance(e.unwrapped, gym.utils.EzPickle) for e in subs):
+        return None
+    return pickle_env(envs)
+
+
 class OnPolicyAgent(DeterministicActing):
     """The rollout loop of an on-policy agent (module doc).
 
@@ -283,21 +292,6 @@ class OnPolicyAgent(DeterministicActing):
             for group, lr in zip(opt.param_groups, lrs, strict=True):
                 group["lr"] = scheduled_lr(lr, cfg.lr_schedule, cfg.lr_final_fraction, progress)
 
-    # -- what training logs -------------------------------------------------------------------
-
-    def lipschitz_stats(self) -> dict[str, float]:
-        """K(x) mean / std / min / max on the latest batch (LipsNet-style actors only)."""
-        fn = getattr(self.actor, "lipschitz", None)
-        if fn is None or self._last_obs_batch is None:
-            return {}
-        with torch.no_grad():
-            k = fn(self._last_obs_batch).reshape(-1)
-        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
-                "k_min": float(k.min()), "k_max": float(k.max())}
-
-    def training_scalars(self) -> dict[str, float]:
-        return {}
-
     # -- state --------------------------------------------------------------------------------
 
     def _loop_state(self) -> dict[str, Any]:
@@ -309,7 +303,7 @@ class OnPolicyAgent(DeterministicActing):
             "return_acc": self.return_acc.tolist(), "return_stats": self.return_stats.tolist(),
             "obs": None if self.obs is None else self.obs.tolist(),
             "prev_obs": None if self.prev_obs is None else self.prev_obs.tolist(),
-            "env": pickle_env(self.env),
+            "env": pickle_vector_env(self.env),
         }
 
     def _load_loop_state(self, state: Mapping[str, Any]) -> None:

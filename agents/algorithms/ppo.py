@@ -44,13 +44,11 @@ from gymnasium.vector import AutoresetMode
 from torch import nn
 
 from agents.algorithms.envs import apply_methods, make_env, make_vec_env
-from agents.algorithms.off_policy import LR_SCHEDULES, OffPolicyConfig, resolve_device
+from agents.algorithms.off_policy import LR_SCHEDULES, OffPolicyConfig
 from agents.algorithms.on_policy import Batch, OnPolicyAgent, Rollout
 from agents.methods.base import SmoothingMethod, UpdateContext
-from agents.methods.registry import check_algorithm, method_records
-from agents.networks.actors import ActorFactory, build_actor, resolve_actor_options
+from agents.networks.actors import ActorFactory, build_actor
 from agents.networks.normalizer import NormalizedActor, ObservationNormalizer
-from agents.utils import jsonable
 from smoothgym import validation
 
 __all__ = ["PPO", "PPOConfig", "ValueNetwork", "gaussian_log_prob"]
@@ -179,20 +177,11 @@ class PPO(OnPolicyAgent):
         self.config = cfg = config if config is not None else PPOConfig()
         if not isinstance(cfg, PPOConfig):
             raise TypeError(f"config must be a PPOConfig, got {type(cfg).__name__}")
-        self.seed = validation.nonnegative_int(seed, "seed")
-        self.methods = list(methods)
-        for m in self.methods:
-            if not isinstance(m, SmoothingMethod):
-                raise TypeError(f"methods must be SmoothingMethod instances, got {m!r}")
-        check_algorithm(self.methods, self.algo)
-        self.device = resolve_device(device)
+        self._init_common(actor, actor_options, seed, methods, device)
         envs = self._vectorise(env)
         #: the env's own action space (the agent acts in [-1, 1], mapped onto it when sent)
         self.action_space = _check_box(envs)
         self.env = envs
-        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
-        self.actor_options = (resolve_actor_options(actor, actor_options)
-                              if isinstance(actor, str) else dict(actor_options or {}))
         self.obs_dim = int(self.env.single_observation_space.shape[0])
         self.act_dim = int(self.env.single_action_space.shape[0])
 
@@ -270,10 +259,6 @@ class PPO(OnPolicyAgent):
     def _act(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
         return self.policy_net(x[None])[0].cpu().numpy()
-
-    def policy(self, obs: np.ndarray) -> np.ndarray:
-        """The mean action in normalised units [-1, 1] for one observation (eval mode)."""
-        return super().policy(obs)
 
     @torch.no_grad()
     def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -364,19 +349,11 @@ class PPO(OnPolicyAgent):
         self._last_obs_batch = (self.obs_normalizer(obs) if cfg.normalize_obs
                                 else obs).detach()
 
-    def _method_terms(self, hook: str, ctx: UpdateContext) -> list[torch.Tensor]:
-        return [t for t in (getattr(m, hook)(ctx) for m in self.methods) if t is not None]
-
     def _end_of_iteration(self, rollout: Rollout) -> None:
         if self.config.normalize_obs:
             self.obs_normalizer.update(rollout.obs)
 
     # -- state --------------------------------------------------------------------------------
-
-    def _identity(self) -> dict[str, Any]:
-        return {"config": self.config.to_dict(), "actor_name": self.actor_name,
-                "actor_options": jsonable(self.actor_options),
-                "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly (the vector env pickled when it can be)."""

@@ -90,9 +90,10 @@ def __getattr__(name: str) -> Any:
         _build()
         return globals()[name]
     if name in _SMOOTHING:
-        _require_sb3()
         from smoothgym.integrations import sb3_smoothing
 
+        if name in sb3_smoothing._LAZY:
+            _require_sb3()
         return getattr(sb3_smoothing, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 

@@ -40,20 +40,33 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch as th
-from stable_baselines3 import PPO, SAC, TD3
-from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 
 from smoothgym import validation
 
-__all__ = ["CAPSLoss", "L2C2Loss", "LCPLoss", "SmoothPPO", "SmoothSAC", "SmoothTD3",
-           "SmoothingLoss", "SmoothingReplayBuffer", "SmoothingRolloutBuffer"]
+if TYPE_CHECKING:
+    import torch as th
 
-Policy = Callable[[th.Tensor], th.Tensor]
-Critic = Callable[[th.Tensor, th.Tensor], th.Tensor]
+__all__ = [  # noqa: F822 - the SB3 subclasses are defined on first use (module __getattr__)
+    "CAPSLoss", "L2C2Loss", "LCPLoss", "SmoothPPO", "SmoothSAC", "SmoothTD3", "SmoothingLoss",
+    "SmoothingReplayBuffer", "SmoothingRolloutBuffer",
+]
+
+#: Names defined on first use (they subclass SB3 classes; torch and SB3 are imported then).
+_LAZY = ("SmoothPPO", "SmoothSAC", "SmoothTD3", "SmoothingReplayBuffer",
+         "SmoothingRolloutBuffer")
+
+Policy = Callable[["th.Tensor"], "th.Tensor"]
+Critic = Callable[["th.Tensor", "th.Tensor"], "th.Tensor"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        _build()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass
@@ -88,6 +101,8 @@ class CAPSLoss(SmoothingLoss):
             setattr(self, key, validation.nonnegative_real(getattr(self, key), key))
 
     def actor_term(self, policy, critic, obs, next_obs, actions, generator):
+        import torch as th
+
         if self.lambda_t == 0 and self.lambda_s == 0:
             return None
         a = policy(obs)
@@ -122,6 +137,8 @@ class L2C2Loss(SmoothingLoss):
         self.critic_gain = validation.nonnegative_real(self.critic_gain, "critic_gain")
 
     def _local(self, obs, next_obs, generator):
+        import torch as th
+
         u = th.rand(obs.shape, generator=generator, dtype=obs.dtype, device=obs.device)
         e = self.lambda_min / (self.lambda_max - self.lambda_min)
         power = u.shape[-1] * (1.0 - self.lambda_max * e
@@ -151,6 +168,8 @@ class LCPLoss(SmoothingLoss):
         self.lambda_gp = validation.nonnegative_real(self.lambda_gp, "lambda_gp")
 
     def actor_term(self, policy, critic, obs, next_obs, actions, generator):
+        import torch as th
+
         if self.lambda_gp == 0:
             return None
         x = obs.detach().requires_grad_(True)
@@ -162,160 +181,173 @@ class LCPLoss(SmoothingLoss):
         return self.lambda_gp * total.mean()
 
 
-# -- the buffers that record SB3's minibatch ----------------------------------------------------
+def _build() -> None:
+    """Define the SB3 subclasses (imports SB3 and torch) as module attributes."""
+    if "SmoothTD3" in globals():
+        return
+    import torch as th
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
+
+    # -- the buffers that record SB3's minibatch ---------------------------------------
 
 
-class SmoothingReplayBuffer(ReplayBuffer):
-    """SB3's ``ReplayBuffer``; ``last`` is the latest sample (what TD3 / SAC update on)."""
+    class SmoothingReplayBuffer(ReplayBuffer):
+        """SB3's ``ReplayBuffer``; ``last`` is the latest sample (what TD3 / SAC update on)."""
 
-    last: Any = None
+        last: Any = None
 
-    def sample(self, batch_size: int, env: Any = None) -> Any:
-        self.last = super().sample(batch_size, env)
-        return self.last
-
-
-class SmoothingRolloutBuffer(RolloutBuffer):
-    """SB3's ``RolloutBuffer`` with next observations (module doc); ``last`` is the latest
-    minibatch and ``last_next_obs`` its next observations."""
-
-    last: Any = None
-    last_next_obs: th.Tensor | None = None
-
-    def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
-        super().compute_returns_and_advantage(last_values, dones)
-        obs = self.observations
-        nxt = obs.copy()
-        nxt[:-1] = obs[1:]  # s_{t+1} of the same sub-env
-        ends = np.concatenate([self.episode_starts[1:], np.ones_like(self.episode_starts[:1])])
-        nxt[ends.astype(bool)] = obs[ends.astype(bool)]  # an episode's or the rollout's end
-        self.next_observations = self.swap_and_flatten(nxt)
-
-    def _get_samples(self, batch_inds: np.ndarray, env: Any = None) -> Any:
-        self.last = super()._get_samples(batch_inds, env)
-        self.last_next_obs = self.to_torch(self.next_observations[batch_inds])
-        return self.last
+        def sample(self, batch_size: int, env: Any = None) -> Any:
+            self.last = super().sample(batch_size, env)
+            return self.last
 
 
-# -- the algorithms -------------------------------------------------------------------------------
+    class SmoothingRolloutBuffer(RolloutBuffer):
+        """SB3's ``RolloutBuffer`` with next observations (module doc); ``last`` is the latest
+        minibatch and ``last_next_obs`` its next observations."""
+
+        last: Any = None
+        last_next_obs: th.Tensor | None = None
+
+        def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
+            super().compute_returns_and_advantage(last_values, dones)
+            obs = self.observations
+            nxt = obs.copy()
+            nxt[:-1] = obs[1:]  # s_{t+1} of the same sub-env
+            ends = np.concatenate([self.episode_starts[1:], np.ones_like(self.episode_starts[:1])])
+            nxt[ends.astype(bool)] = obs[ends.astype(bool)]  # an episode's or the rollout's end
+            self.next_observations = self.swap_and_flatten(nxt)
+
+        def _get_samples(self, batch_inds: np.ndarray, env: Any = None) -> Any:
+            self.last = super()._get_samples(batch_inds, env)
+            self.last_next_obs = self.to_torch(self.next_observations[batch_inds])
+            return self.last
 
 
-def _terms(losses: Sequence[SmoothingLoss], hook: str, args: tuple) -> th.Tensor | None:
-    total = None
-    for loss in losses:
-        term = getattr(loss, hook)(*args)
-        if term is not None:
-            total = term if total is None else total + term
-    return total
+    # -- the algorithms ---------------------------------------------------------------
 
 
-class _Smoothing:
-    """The loss hook shared by the three subclasses (module doc)."""
-
-    smoothing: list[SmoothingLoss]
-    policy: Any
-
-    def _init_smoothing(self, smoothing: Sequence[SmoothingLoss] | None) -> None:
-        self.smoothing = list(smoothing or [])
-        for loss in self.smoothing:
-            if not isinstance(loss, SmoothingLoss):
-                raise TypeError(f"smoothing must hold SmoothingLoss terms, got {loss!r}")
-
-    def _install_hooks(self, actor_opt: th.optim.Optimizer, critic_opt: th.optim.Optimizer,
-                       critic_scale: float = 1.0) -> None:
-        seed = getattr(self, "seed", None)
-        self._smoothing_gen = th.Generator(device=self.device).manual_seed(
-            0 if seed is None else int(seed))
-
-        def add(hook: str, scale: float) -> Callable[..., None]:
-            def pre_step(optimizer: Any, args: Any, kwargs: Any) -> None:
-                batch = self._smoothing_batch()
-                if batch is None or not self.smoothing:
-                    return
-                term = _terms(self.smoothing, hook, (self._policy_mean, self._critic_values,
-                                                     *batch, self._smoothing_gen))
-                if term is not None:
-                    (scale * term).backward()
-            return pre_step
-
-        actor_opt.register_step_pre_hook(add("actor_term", 1.0))
-        critic_opt.register_step_pre_hook(add("critic_term", critic_scale))
+    def _terms(losses: Sequence[SmoothingLoss], hook: str, args: tuple) -> th.Tensor | None:
+        total = None
+        for loss in losses:
+            term = getattr(loss, hook)(*args)
+            if term is not None:
+                total = term if total is None else total + term
+        return total
 
 
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_smoothing_gen"]  # rebuilt on load
+    class _Smoothing:
+        """The loss hook shared by the three subclasses (module doc)."""
+
+        smoothing: list[SmoothingLoss]
+        policy: Any
+
+        def _init_smoothing(self, smoothing: Sequence[SmoothingLoss] | None) -> None:
+            self.smoothing = list(smoothing or [])
+            for loss in self.smoothing:
+                if not isinstance(loss, SmoothingLoss):
+                    raise TypeError(f"smoothing must hold SmoothingLoss terms, got {loss!r}")
+
+        def _install_hooks(self, actor_opt: th.optim.Optimizer, critic_opt: th.optim.Optimizer,
+                           critic_scale: float = 1.0) -> None:
+            seed = getattr(self, "seed", None)
+            self._smoothing_gen = th.Generator(device=self.device).manual_seed(
+                0 if seed is None else int(seed))
+
+            def add(hook: str, scale: float) -> Callable[..., None]:
+                def pre_step(optimizer: Any, args: Any, kwargs: Any) -> None:
+                    batch = self._smoothing_batch()
+                    if batch is None or not self.smoothing:
+                        return
+                    term = _terms(self.smoothing, hook, (self._policy_mean, self._critic_values,
+                                                         *batch, self._smoothing_gen))
+                    if term is not None:
+                        (scale * term).backward()
+                return pre_step
+
+            actor_opt.register_step_pre_hook(add("actor_term", 1.0))
+            critic_opt.register_step_pre_hook(add("critic_term", critic_scale))
 
 
-def _q_heads(critic: Any) -> Critic:
-    return lambda obs, actions: th.stack(critic(obs, actions))
+        def _excluded_save_params(self) -> list[str]:
+            return [*super()._excluded_save_params(), "_smoothing_gen"]  # rebuilt on load
 
 
-class SmoothTD3(_Smoothing, TD3):
-    """SB3's TD3 with the ``smoothing`` loss terms (module doc); other arguments are TD3's."""
-
-    def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
-                 **kwargs: Any) -> None:
-        self._init_smoothing(smoothing)
-        kwargs.setdefault("replay_buffer_class", SmoothingReplayBuffer)
-        super().__init__(*args, **kwargs)
-
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        self._install_hooks(self.actor.optimizer, self.critic.optimizer)
-
-    def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
-        return self.actor(obs)
-
-    def _critic_values(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return _q_heads(self.critic)(obs, actions)
-
-    def _smoothing_batch(self) -> tuple | None:
-        last = getattr(self.replay_buffer, "last", None)
-        return None if last is None else (last.observations, last.next_observations,
-                                          last.actions)
+    def _q_heads(critic: Any) -> Critic:
+        return lambda obs, actions: th.stack(critic(obs, actions))
 
 
-class SmoothSAC(_Smoothing, SAC):
-    """SB3's SAC with the ``smoothing`` loss terms on its mean action ``tanh(mu(s))``."""
+    class SmoothTD3(_Smoothing, TD3):
+        """SB3's TD3 with the ``smoothing`` loss terms (module doc); other arguments are TD3's."""
 
-    def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
-                 **kwargs: Any) -> None:
-        self._init_smoothing(smoothing)
-        kwargs.setdefault("replay_buffer_class", SmoothingReplayBuffer)
-        super().__init__(*args, **kwargs)
+        def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
+                     **kwargs: Any) -> None:
+            self._init_smoothing(smoothing)
+            kwargs.setdefault("replay_buffer_class", SmoothingReplayBuffer)
+            super().__init__(*args, **kwargs)
 
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        self._install_hooks(self.actor.optimizer, self.critic.optimizer)
+        def _setup_model(self) -> None:
+            super()._setup_model()
+            self._install_hooks(self.actor.optimizer, self.critic.optimizer)
 
-    def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
-        return self.actor(obs, deterministic=True)
+        def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
+            return self.actor(obs)
 
-    _critic_values = SmoothTD3._critic_values
-    _smoothing_batch = SmoothTD3._smoothing_batch
+        def _critic_values(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+            return _q_heads(self.critic)(obs, actions)
+
+        def _smoothing_batch(self) -> tuple | None:
+            last = getattr(self.replay_buffer, "last", None)
+            return None if last is None else (last.observations, last.next_observations,
+                                              last.actions)
 
 
-class SmoothPPO(_Smoothing, PPO):
-    """SB3's PPO with the ``smoothing`` loss terms on its Gaussian mean; the critic terms are
-    weighted by ``vf_coef``, as the value loss is."""
+    class SmoothSAC(_Smoothing, SAC):
+        """SB3's SAC with the ``smoothing`` loss terms on its mean action ``tanh(mu(s))``."""
 
-    def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
-                 **kwargs: Any) -> None:
-        self._init_smoothing(smoothing)
-        kwargs.setdefault("rollout_buffer_class", SmoothingRolloutBuffer)
-        super().__init__(*args, **kwargs)
+        def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
+                     **kwargs: Any) -> None:
+            self._init_smoothing(smoothing)
+            kwargs.setdefault("replay_buffer_class", SmoothingReplayBuffer)
+            super().__init__(*args, **kwargs)
 
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        self._install_hooks(self.policy.optimizer, self.policy.optimizer, self.vf_coef)
+        def _setup_model(self) -> None:
+            super()._setup_model()
+            self._install_hooks(self.actor.optimizer, self.critic.optimizer)
 
-    def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
-        return self.policy.get_distribution(obs).mode()
+        def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
+            return self.actor(obs, deterministic=True)
 
-    def _critic_values(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return self.policy.predict_values(obs).unsqueeze(0)
+        _critic_values = SmoothTD3._critic_values
+        _smoothing_batch = SmoothTD3._smoothing_batch
 
-    def _smoothing_batch(self) -> tuple | None:
-        buf = self.rollout_buffer
-        last = getattr(buf, "last", None)
-        return None if last is None else (last.observations, buf.last_next_obs, last.actions)
+
+    class SmoothPPO(_Smoothing, PPO):
+        """SB3's PPO with the ``smoothing`` loss terms on its Gaussian mean; the critic terms are
+        weighted by ``vf_coef``, as the value loss is."""
+
+        def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
+                     **kwargs: Any) -> None:
+            self._init_smoothing(smoothing)
+            kwargs.setdefault("rollout_buffer_class", SmoothingRolloutBuffer)
+            super().__init__(*args, **kwargs)
+
+        def _setup_model(self) -> None:
+            super()._setup_model()
+            self._install_hooks(self.policy.optimizer, self.policy.optimizer, self.vf_coef)
+
+        def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
+            return self.policy.get_distribution(obs).mode()
+
+        def _critic_values(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+            return self.policy.predict_values(obs).unsqueeze(0)
+
+        def _smoothing_batch(self) -> tuple | None:
+            buf = self.rollout_buffer
+            last = getattr(buf, "last", None)
+            return None if last is None else (last.observations, buf.last_next_obs, last.actions)
+
+    for cls in (SmoothingReplayBuffer, SmoothingRolloutBuffer, SmoothTD3, SmoothSAC,
+                SmoothPPO):
+        cls.__module__, cls.__qualname__ = __name__, cls.__name__  # pickled by reference
+        globals()[cls.__name__] = cls
