@@ -1,4 +1,4 @@
-"""Reference agents for SmoothGym: TD3, INFADP and SPIL with pluggable smooth actors (MLP,
+"""Reference agents for SmoothGym: TD3, SAC, PPO, INFADP and SPIL with pluggable smooth actors (MLP,
 MLP-SN, LipsNet), smoothing methods by name, and runs, sweeps and reports as a library.
 
     >>> from agents import TD3, TD3Config, make_env
@@ -12,8 +12,9 @@ A whole run (config.json, checkpoints, logs, evaluation) as the command line mak
     >>> result = train_run(make_run_config({"env": "SmoothGym/DoubleIntegrator-v0",
     ...                                     "total_steps": 30_000}), "runs/di")  # doctest: +SKIP
 
-The packages inside, by role: :mod:`agents.algorithms` (the off-policy loop, TD3, INFADP,
-SPIL, MPC, buffer, networks, actors), :mod:`agents.methods` (smoothing methods),
+The packages inside, by role: :mod:`agents.algorithms` (the off-policy loop, TD3, SAC, INFADP,
+SPIL, the on-policy loop and PPO, MPC, buffer, env stacks), :mod:`agents.networks` (actors,
+critics), :mod:`agents.methods` (smoothing methods),
 :mod:`agents.runs` (configuration, run lifecycle, checkpoints, logs, evaluation, export),
 :mod:`agents.sweep` (grids of runs) and :mod:`agents.analysis` (statistics, reports, the
 paper's tables and figures). Command lines: ``python -m agents.train``, ``agents.evaluate``,
@@ -25,9 +26,11 @@ from __future__ import annotations
 from typing import Any
 
 from agents.algorithms.buffer import ReplayBuffer
-from agents.algorithms.envs import make_env
+from agents.algorithms.envs import make_env, make_vec_env
 from agents.algorithms.infadp import INFADP, INFADPConfig
 from agents.algorithms.mpc import MPC, MPCConfig
+from agents.algorithms.ppo import PPO, PPOConfig
+from agents.algorithms.sac import SAC, SACConfig
 from agents.algorithms.spil import SPIL, SPILConfig
 from agents.algorithms.td3 import TD3, TD3Config, td_target
 from agents.networks.actors import (
@@ -58,7 +61,9 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "INFADP",
     "MPC",
+    "PPO",
     "PRESETS",
+    "SAC",
     "SPIL",
     "TD3",
     "ActorFactory",
@@ -68,10 +73,12 @@ __all__ = [
     "ExportResult",
     "INFADPConfig",
     "MPCConfig",
+    "PPOConfig",
     "ReplayBuffer",
     "RunConfig",
     "RunEvaluation",
     "RunResult",
+    "SACConfig",
     "SPILConfig",
     "TD3Config",
     "TwinCritic",
@@ -82,6 +89,7 @@ __all__ = [
     "load_policy",
     "make_actor",
     "make_env",
+    "make_vec_env",
     "make_run_config",
     "preset_options",
     "register_actor",
