@@ -21,7 +21,7 @@ from agents.algorithms.ppo import PPO, PPOConfig, gaussian_log_prob
 from agents.algorithms.sac import SAC, SACConfig, squashed_sample
 from agents.methods import make_methods, method_class, method_names
 from agents.networks.normalizer import ObservationNormalizer
-from agents.runs import make_run_config, train_run
+from agents.runs import make_run_config
 
 ENV = "SmoothGym/DoubleIntegrator-v0"
 
@@ -163,10 +163,10 @@ def test_ppo_rejects_a_next_step_vector_env() -> None:
 
 SUPPORTED = [(algo, name) for name in method_names() for algo in ("sac", "ppo")
              if algo in method_class(name).algorithms]
-TINY = {"sac": {"random_steps": 50, "learning_starts": 50, "batch_size": 16,
-                "buffer_size": 500, "critic_hidden": [8], "log_std_hidden_sizes": [8]},
-        "ppo": {"num_envs": 2, "num_steps": 25, "num_minibatches": 2, "update_epochs": 1,
-                "critic_hidden": [8]}}
+TINY = {"sac": ["--random-steps", "50", "--learning-starts", "50", "--batch-size", "16",
+                "--buffer-size", "500", "--log-std-hidden-sizes", "8"],
+        "ppo": ["--num-envs", "2", "--num-steps", "25", "--num-minibatches", "2",
+                "--update-epochs", "1"]}
 SPEC = {"lipsnet++": "lipsnet++:history=2,hidden_sizes=(8,)",
         "lipsnet-l": "lipsnet-l:hidden_sizes=(8,),k_hidden_sizes=(4,)",
         "lipsnet-g": "lipsnet-g:hidden_sizes=(8,)", "mlp-sn": "mlp-sn:hidden_sizes=(8,)"}
@@ -177,24 +177,42 @@ def test_every_method_declares_sac_and_ppo() -> None:
     assert len(SUPPORTED) == 2 * len(method_names())
 
 
+def train_args(algo: str, method: str, out: Path) -> list[str]:
+    return ["--env", ENV, "--algo", algo, "--total-steps", "100", "--checkpoint-every", "50",
+            "--eval-episodes", "1", "--actor-hidden", "8", "--critic-hidden", "8",
+            "--method", SPEC.get(method, method), *TINY[algo], "--out", str(out),
+            "--no-progress", "--no-tensorboard"]
+
+
 @pytest.mark.parametrize(("algo", "method"), SUPPORTED)
 def test_every_supported_pair_trains_evaluates_and_exports(algo: str, method: str,
                                                            tmp_path: Path) -> None:
-    from agents.runs import export_run
+    """``python -m agents.train --algo ALGO --method M`` end to end, then the evaluation file
+    and an export that matches the Python policy."""
+    import json
 
-    config = make_run_config({"env": ENV, "algo": algo, "total_steps": 100,
-                              "eval_episodes": 1, "checkpoint_every": 50,
-                              "actor_hidden": [8], "method": [SPEC.get(method, method)],
-                              **TINY[algo]})
-    result = train_run(config, tmp_path / "run", progress=False, tensorboard=False)
-    assert result.step == 100 and math.isfinite(result.evaluation.return_mean)
+    from agents.runs import export_run
+    from agents.train import main
+
+    assert main(train_args(algo, method, tmp_path / "run")) == 0
+    evaluation = json.loads((tmp_path / "run" / "evaluation.json").read_text())
+    assert evaluation["step"] == 100
+    assert all(math.isfinite(r) for v in evaluation["results"].values() for r in v["returns"])
     assert export_run(tmp_path / "run", tmp_path / "p.pt2", "torch", check=3).matches
 
 
 @pytest.mark.parametrize("algo", ["infadp", "spil"])
-def test_unsupported_pairs_fail_before_any_work(algo: str, tmp_path: Path) -> None:
+def test_unsupported_pairs_fail_before_any_work(algo: str, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    from agents.train import main
+
     with pytest.raises(ValueError, match=f"--method caps is not supported by --algo {algo}"):
         make_run_config({"env": ENV, "algo": algo, "method": ["caps"]})
+    with pytest.raises(SystemExit) as info:
+        main(["--env", ENV, "--algo", algo, "--method", "caps", "--out", str(tmp_path / "run"),
+              "--no-progress"])
+    assert info.value.code == 2
+    assert f"--method caps is not supported by --algo {algo}" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
 
 
