@@ -6,7 +6,11 @@ on-policy loop and PPO, the MPC and LQR references, the replay buffer and the en
 ``iteration``, ``policy``, ``predict``, ``state_dict`` / ``load_state_dict``, ``global_step``
 and what is logged: ``last_losses``, ``lipschitz_stats()``, ``training_scalars()`` (e.g.
 SPIL's p_hat and multiplier); its config is a dataclass with ``to_dict`` / ``from_dict``.
-Adding an algorithm is one entry here.
+An agent class that trains on something else than :func:`agents.algorithms.envs.make_env`'s
+single env has a ``training_env(env_id, obs_noise, config, methods, *, score_all_steps,
+make_kwargs)`` (PPO: a vector env), and one whose deployed policy needs more than the actor's
+weights a ``policy_record()`` (PPO: the observation statistics). Adding an algorithm is one
+entry here.
 
     >>> from agents.algorithms import ALGORITHMS
     >>> sorted(ALGORITHMS)
