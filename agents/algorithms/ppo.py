@@ -329,7 +329,7 @@ class PPO(OnPolicyAgent):
                     next_obs, prev_obs, rewards, terminated = extra
                     ctx = UpdateContext(self.policy_net, self.critic,
                                         Batch(obs, actions, rewards, terminated, next_obs,
-                                              prev_obs), mean, self.gen, self.algo)
+                                              prev_obs), mean, self.gen, algo=self.algo)
                     for term in self._method_terms("critic_loss", ctx):
                         critic_loss = critic_loss + term
                     for term in self._method_terms("actor_loss", ctx):

@@ -229,7 +229,7 @@ class SAC(ActorCriticAgent):
         for i in range(n_updates):
             batch = buf.split(all_rows[i])
             alpha = self.log_alpha.detach().exp()
-            ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen, self.algo)
+            ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen, algo=self.algo)
             # The policy on s (the actor's loss) and on s' (the target) in one call: the actor
             # does not change before its own step, so these are the values of two calls.
             means, actions, logps = self.sample(torch.cat([batch.obs, batch.next_obs]),

@@ -193,7 +193,7 @@ class TD3(ActorCriticAgent):
                                         ).to(self.device) if cfg.target_noise > 0 else None)
         for i in range(n_updates):
             batch = buf.split(all_rows[i])
-            ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen, self.algo)
+            ctx = UpdateContext(self.actor, self.critic, batch, None, self.gen, algo=self.algo)
 
             # critic: MSE(Q1, y) + MSE(Q2, y), plus the methods' critic terms
             target = self.compute_target(batch.rewards, batch.terminated, batch.next_obs,

@@ -48,7 +48,15 @@ GRADIENT_ALGORITHMS = frozenset({"td3", "sac", "ppo"})
 
 @dataclass
 class UpdateContext:
-    """What a loss hook may read during one update; tensors are float32 ``(B, ...)``.
+    """What a loss hook may read during one update.
+
+    Tensors are float32 ``(B, ...)`` for one agent and ``(N, B, ...)`` for a population of
+    ``N`` agents trained together (:mod:`agents.algorithms.population`): a hook works on the
+    trailing dimensions (the batch is dim ``-2`` of ``(B, D)`` fields), reduces over the batch
+    only, and returns one term per agent: a scalar, or shape ``(N,)`` for a population (the
+    agent sums the terms; each member's gradient is then its own term's). Random numbers come
+    from :meth:`randn` / :meth:`rand`, which draw from each agent's own stream, so that runs are
+    reproducible and resumable.
 
     The same fields on every algorithm (module doc), so that no method needs to know which
     algorithm calls it.
@@ -57,15 +65,18 @@ class UpdateContext:
         actor: the deterministic policy, in train mode: raw observations -> normalised actions
             in [-1, 1] (TD3: the actor; SAC: the squashed Gaussian's mean action; PPO: the
             Gaussian's mean, after the observation normaliser). Differentiable in its input
-            and its parameters.
+            and its parameters; a population's maps ``(N, B, obs_dim)`` to
+            ``(N, B, act_dim)``.
         critic: ``critic(obs, actions) -> (H, B, 1)``: what the critic loss fits (TD3, SAC: the
-            H = 2 Q heads; PPO: the state value, H = 1, ``actions`` ignored).
+            H = 2 Q heads; PPO: the state value, H = 1, ``actions`` ignored); ``(N, H, B, 1)``
+            for a population.
         batch: the minibatch (``obs``, ``actions``, ``rewards``, ``terminated``, ``next_obs``
             and the fields asked for by ``buffer_fields``, e.g. ``prev_obs``); observations
             raw, as the env gave them.
         actions: ``actor(batch.obs)`` with its graph (actor hooks), or None (critic hooks).
-        generator: the agent's torch Generator; draw random numbers from it only, so that runs
-            are reproducible and resumable.
+        generator: the agent's torch Generator (None for a population: use :meth:`randn`).
+        noise: how :meth:`randn` / :meth:`rand` draw (set by a population); None draws from
+            ``generator``.
         algo: the calling algorithm's name (for messages; a method must not branch on it).
     """
 
@@ -73,8 +84,28 @@ class UpdateContext:
     critic: nn.Module | Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
     batch: Any
     actions: torch.Tensor | None
-    generator: torch.Generator
+    generator: torch.Generator | None
+    noise: Callable[[str, torch.Size | tuple[int, ...], torch.dtype, torch.device],
+                    torch.Tensor] | None = None
     algo: str = "td3"
+
+    def randn(self, shape: torch.Size | tuple[int, ...], *, dtype: torch.dtype = torch.float32,
+              device: torch.device | str = "cpu") -> torch.Tensor:
+        """Standard normal draws of ``shape`` (a population's ``(N, ...)``: each member's
+        slice from its own stream)."""
+        return self._draw("randn", shape, dtype, torch.device(device))
+
+    def rand(self, shape: torch.Size | tuple[int, ...], *, dtype: torch.dtype = torch.float32,
+             device: torch.device | str = "cpu") -> torch.Tensor:
+        """Uniform [0, 1) draws of ``shape``, like :meth:`randn`."""
+        return self._draw("rand", shape, dtype, torch.device(device))
+
+    def _draw(self, kind: str, shape: Any, dtype: torch.dtype,
+              device: torch.device) -> torch.Tensor:
+        if self.noise is not None:
+            return self.noise(kind, tuple(shape), dtype, device)
+        fn = torch.randn if kind == "randn" else torch.rand
+        return fn(tuple(shape), generator=self.generator, dtype=dtype, device=device)
 
 
 @dataclass

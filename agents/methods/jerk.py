@@ -56,5 +56,6 @@ class Jerk(SmoothingMethod):
         if getattr(batch, "prev_obs", None) is None:
             raise ValueError("method 'jerk' needs batch.prev_obs (s_{t-1}): the agent must "
                              "store the fields of buffer_fields()")
-        a_prev, a_next = ctx.actor(torch.cat([batch.prev_obs, batch.next_obs])).chunk(2)
-        return self.lambda_j * (a_next - 2.0 * a_t + a_prev).square().sum(dim=-1).mean()
+        a_prev, a_next = ctx.actor(torch.cat([batch.prev_obs, batch.next_obs], dim=-2)).chunk(
+            2, dim=-2)
+        return self.lambda_j * (a_next - 2.0 * a_t + a_prev).square().sum(dim=-1).mean(dim=-1)

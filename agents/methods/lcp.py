@@ -47,8 +47,8 @@ class LCP(SmoothingMethod):
             return None
         obs = ctx.batch.obs.detach().requires_grad_(True)
         actions = ctx.actor(obs)
-        total = obs.new_zeros(obs.shape[0])
+        total = obs.new_zeros(obs.shape[:-1])  # (B,), a population's (N, B)
         for j in range(actions.shape[-1]):  # one row of the Jacobian per action dimension
-            (row,) = torch.autograd.grad(actions[:, j].sum(), obs, create_graph=True)
+            (row,) = torch.autograd.grad(actions[..., j].sum(), obs, create_graph=True)
             total = total + row.square().sum(dim=-1)
-        return self.lambda_gp * total.mean()
+        return self.lambda_gp * total.mean(dim=-1)
