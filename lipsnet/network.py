@@ -46,7 +46,7 @@ from .jacobian import (
     plan,
     read_mlp,
 )
-from .penalty import inject_penalty_grad
+from .penalty import inject_penalty_grad, penalty_grad_term
 
 __all__ = ["LipsNet", "build_mlp", "training_path"]
 
@@ -74,6 +74,42 @@ def build_mlp(
 def _inverse_softplus(y: float) -> float:
     """x with softplus(x) == y, stable for large y."""
     return y + math.log(-math.expm1(-y))
+
+
+def check_input(x: Any, dtype: Any, *, training: bool, name: str = "x") -> Any:
+    """``x`` itself if it is a tensor of ``dtype`` (the network's), with only finite entries
+    when ``training``; TypeError / ValueError naming ``name`` otherwise.
+
+    The input check of every lipsnet network, so that each refuses a NumPy array, an integer
+    tensor or (in training) NaN and inf with the same message. The finiteness check is one
+    reduction (NaN/inf make the sum non-finite; an overflowing sum is re-checked exactly) and
+    is skipped inside ``torch.func`` transforms, where data-dependent checks cannot run.
+    """
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
+    if x.dtype != dtype:
+        raise TypeError(
+            f"{name} has dtype {x.dtype} but the network's parameters are {dtype}; "
+            "convert one of them (x.to(...) or net.to(...))"
+        )
+    if training:
+        try:
+            total = float(x.detach().sum())
+        except RuntimeError:  # inside torch.func.vmap a data-dependent check cannot run
+            total = 0.0
+        if not math.isfinite(total) and not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{name} contains NaN or inf (checked in training mode)")
+    return x
+
+
+def representable_real(value: float, name: str, dtype: Any) -> float:
+    """``value`` (already checked > 0) unless it rounds to 0 or loses precision in ``dtype``
+    (below its smallest normal number): ValueError naming ``name``."""
+    tiny = torch.finfo(dtype).tiny
+    if value < tiny:
+        raise ValueError(f"{name} must be at least {tiny:.3g} (the smallest normal {dtype}; "
+                         f"smaller values round to 0 or lose precision), got {value!r}")
+    return value
 
 
 class LipsNet(nn.Module):
@@ -129,7 +165,8 @@ class LipsNet(nn.Module):
         hidden = check.sizes(hidden_sizes, "hidden_sizes")
         k_hidden = check.sizes(k_hidden_sizes, "k_hidden_sizes")
         self.k_init = check.positive_real(k_init, "k_init")
-        self.eps = check.positive_real(eps, "eps")
+        self.eps = representable_real(check.positive_real(eps, "eps"), "eps",
+                                      torch.get_default_dtype())
         self.penalty = check.nonnegative_real(penalty, "penalty")
         self.norm = check.one_of(norm, "norm", _NORMS)
         self.jacobian_method = check.one_of(jacobian, "jacobian", _JACOBIAN_METHODS)
@@ -198,7 +235,7 @@ class LipsNet(nn.Module):
     def _prepare(self, x: Tensor, f: MLPTensors) -> tuple[Tensor, bool]:
         """Validate x; return it as (B, in) and whether it was unbatched."""
         if not isinstance(x, Tensor):
-            raise TypeError(f"x must be a torch.Tensor, got {type(x).__name__}")
+            check_input(x, None, training=False)  # the shared message
         unbatched = x.dim() == 1
         if unbatched:
             x = x.unsqueeze(0)
@@ -211,21 +248,7 @@ class LipsNet(nn.Module):
             raise ValueError(
                 f"x must have {self.in_features} features in its last dim, got {tuple(x.shape)}"
             )
-        dtype = f.weights[0].dtype
-        if x.dtype != dtype:
-            raise TypeError(
-                f"x has dtype {x.dtype} but the network's parameters are {dtype}; "
-                "convert one of them (x.to(...) or net.to(...))"
-            )
-        if self.training:
-            # One reduction instead of isfinite().all(): NaN/inf anywhere make the sum
-            # non-finite (an overflowing sum of huge finite values is then re-checked exactly).
-            try:
-                total = float(x.detach().sum())
-            except RuntimeError:  # inside torch.func.vmap a data-dependent check cannot run
-                total = 0.0
-            if not math.isfinite(total) and not bool(torch.isfinite(x).all()):
-                raise ValueError("x contains NaN or inf (checked in training mode)")
+        check_input(x, f.weights[0].dtype, training=self.training)
         return x, unbatched
 
     def _k(self, x: Tensor) -> Tensor:
@@ -326,14 +349,31 @@ class LipsNet(nn.Module):
         In train mode with grad enabled (and ``auto_penalty``), the backward pass of any loss
         using this output also adds grad of ``penalty * mean(K(x)^2)`` to K's parameters.
         """
+        return self._forward(x, as_term=False)[0]
+
+    def forward_and_penalty(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(forward(x), term)``: the same action, and instead of the injected penalty
+        gradient a scalar term to add to the loss that gives the same gradient, bit for bit
+        (:func:`~lipsnet.penalty.penalty_grad_term`; None where ``forward`` injects nothing).
+        For code that cannot use gradient hooks, such as ``torch.func.vmap`` over stacked
+        networks; the autograd path is always taken."""
+        return self._forward(x, as_term=True)
+
+    def _forward(self, x: Tensor, *, as_term: bool) -> tuple[Tensor, Tensor | None]:
         f = read_mlp(self._modules["f"])  # f's tensors and activations, read once per call
         xb, unbatched = self._prepare(x, f)
+        term = None
         if torch.is_grad_enabled():
-            out = self._node_forward(xb, f) if self.fused_backward else None
+            out = self._node_forward(xb, f) if self.fused_backward and not as_term else None
             if out is None:  # the training path: autograd records every step
                 k = self._k(xb)
-                if self._inject(k.requires_grad, xb.shape[0]):
-                    k = inject_penalty_grad(k, self.penalty)
+                # (under torch.func transforms requires_grad is not visible: a term is asked
+                # for, so it is given whenever training would inject one)
+                if self._inject(k.requires_grad or as_term, xb.shape[0]):
+                    if as_term:
+                        term = penalty_grad_term(k, self.penalty)
+                    else:
+                        k = inject_penalty_grad(k, self.penalty)
                 y, n = self._f_and_norm(xb, f)
                 out = self._squash(y * (k / (n + self.eps)))
         else:  # the inference path: no graph, so the last steps run in place
@@ -344,7 +384,7 @@ class LipsNet(nn.Module):
                 out = out.tanh_()
                 if self.action_scale is not None:
                     out = out.mul_(self.action_scale).add_(self.action_bias)
-        return out.squeeze(0) if unbatched else out
+        return (out.squeeze(0) if unbatched else out), term
 
     def forward_fixed_k(self, x: Tensor, k: Tensor | float) -> Tensor:
         """The network with K held at ``k`` (a float, or a tensor broadcastable to (B, 1)).

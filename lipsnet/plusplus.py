@@ -40,6 +40,7 @@ import torch
 from torch import Tensor, nn
 
 from . import validation as check
+from .network import check_input
 
 __all__ = ["LipsNetPlusPlus"]
 
@@ -128,6 +129,9 @@ class LipsNetPlusPlus(nn.Module):
         self.mlp = nn.Sequential(*layers)
 
     def _window(self, x: Tensor) -> Tensor:
+        """``x`` as ``(B, history, obs_dim)``, checked as LipsNet checks its input (a float
+        tensor of the network's dtype, finite in training)."""
+        check_input(x, self.filter_kernel.dtype, training=self.training)
         if x.dim() == 2 and x.shape[1] == self.history * self.obs_dim:
             return x.reshape(x.shape[0], self.history, self.obs_dim)
         if x.dim() == 3 and tuple(x.shape[1:]) == (self.history, self.obs_dim):
@@ -163,29 +167,52 @@ class LipsNetPlusPlus(nn.Module):
 
     def penalty_loss(self, x: Tensor) -> Tensor:
         """``lambda_t sum |W|^2 + lambda_k mean ||J||_F`` at ``x``, to add by hand (with
-        ``auto_penalty=False``; with it on, adding this would count the penalty twice)."""
-        return self._penalty(self.filtered(x))
+        ``auto_penalty=False``; with it on, adding this would count the penalty twice); 0 for
+        an empty batch, as LipsNet's (a zero that keeps the kernel in the graph)."""
+        window = self._window(x)
+        if window.shape[0] == 0:
+            return self.filter_kernel.sum() * 0.0
+        return self._penalty(self.filtered(window))
 
     def forward(self, x: Tensor) -> Tensor:
-        """The action; in train mode with grad on, backward also adds the penalties' gradient."""
-        z = self.filtered(x)
+        """The action; in train mode with grad on, backward also adds the penalties' gradient.
+
+        An empty batch ``(0, ...)`` gives an empty ``(0, act_dim)`` action (the FFT is not
+        run on it) and no penalty, as LipsNet.
+        """
+        return self._forward(x, as_term=False)[0]
+
+    def forward_and_penalty(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(forward(x), term)``: the action without the hooked penalty branch, and a scalar
+        whose gradient is exactly the one that branch's hook gives (None when ``forward``
+        adds nothing); for code that cannot use gradient hooks (``torch.func.vmap``)."""
+        return self._forward(x, as_term=True)
+
+    def _forward(self, x: Tensor, *, as_term: bool) -> tuple[Tensor, Tensor | None]:
+        window = self._window(x)
+        if window.shape[0] == 0:  # torch's FFT fails on empty batches (MKL)
+            return self.mlp(window[:, -1, :]), None  # (0, obs_dim), still in the graph
+        z = self.filtered(window)
         out = self.mlp(z)
         inject = (
             self.auto_penalty
             and self.training
             and torch.is_grad_enabled()
-            and out.requires_grad
+            and (out.requires_grad or as_term)  # (not visible under torch.func transforms)
             and (self.filter_penalty > 0 or self.jacobian_penalty > 0)
         )
+        term = None
         if inject:
             penalty = self._penalty(z)
             # A zero-valued branch: its hook turns whatever gradient reaches the output into a
             # gradient of exactly 1 on the penalty (sum of numel entries of 1/numel).
             bridge = (penalty - penalty.detach()).expand_as(out)
-            if bridge.requires_grad:  # False inside torch.func.jacrev of this network
+            if as_term:  # the hook's gradient, 1/numel on each entry, as a loss term
+                term = (bridge * (1.0 / bridge.numel())).sum()
+            elif bridge.requires_grad:  # False inside torch.func.jacrev of this network
                 bridge.register_hook(lambda g: torch.full_like(g, 1.0 / g.numel()))
                 out = out + bridge
-        return out
+        return out, term
 
     def extra_repr(self) -> str:
         return (

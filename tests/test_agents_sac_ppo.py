@@ -161,7 +161,10 @@ def test_ppo_rejects_a_next_step_vector_env() -> None:
         PPO(envs, config=PPOConfig(num_steps=32))
 
 
-SUPPORTED = [(algo, name) for name in method_names() for algo in ("sac", "ppo")
+#: the package's own methods (not those other test modules register)
+SHIPPED = [name for name in method_names()
+           if method_class(name).__module__.startswith("agents.methods.")]
+SUPPORTED = [(algo, name) for name in SHIPPED for algo in ("sac", "ppo")
              if algo in method_class(name).algorithms]
 TINY = {"sac": ["--random-steps", "50", "--learning-starts", "50", "--batch-size", "16",
                 "--buffer-size", "500", "--log-std-hidden-sizes", "8"],
@@ -173,8 +176,8 @@ SPEC = {"lipsnet++": "lipsnet++:history=2,hidden_sizes=(8,)",
 
 
 def test_every_method_declares_sac_and_ppo() -> None:
-    assert {name for _, name in SUPPORTED} == set(method_names())
-    assert len(SUPPORTED) == 2 * len(method_names())
+    assert {name for _, name in SUPPORTED} == set(SHIPPED)
+    assert len(SUPPORTED) == 2 * len(SHIPPED) and "lcp" in SHIPPED
 
 
 def train_args(algo: str, method: str, out: Path) -> list[str]:

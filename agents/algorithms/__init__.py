@@ -25,7 +25,7 @@ import importlib
 from dataclasses import fields
 from typing import Any, NamedTuple
 
-__all__ = ["ALGORITHMS", "Algorithm", "config_fields"]
+__all__ = ["ALGORITHMS", "Algorithm", "config_fields", "config_help"]
 
 
 class Algorithm(NamedTuple):
@@ -59,4 +59,12 @@ def config_fields() -> dict[str, dict[str, Any]]:
         defaults = spec.classes()[1]()
         for f in fields(defaults):
             out.setdefault(f.name, {})[algo] = getattr(defaults, f.name)
+    return out
+
+
+def config_help() -> dict[str, str]:
+    """Algorithm-config field -> the help its config class gives in ``FIELD_HELP``."""
+    out: dict[str, str] = {}
+    for spec in ALGORITHMS.values():
+        out.update(getattr(spec.classes()[1], "FIELD_HELP", {}))
     return out

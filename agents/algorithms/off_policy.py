@@ -10,7 +10,11 @@ known. :class:`OffPolicyAgent` owns that loop and everything around it:
   actor plus Gaussian exploration noise (when ``exploration_noise > 0``), clipped to
   ``[-1, 1]`` (the env is wrapped with ``RescaleAction`` onto its own bounds);
 * episode bookkeeping (return, length, count) and one record per finished episode, with the
-  ``smoothness`` scores the fluctuation wrapper puts in the last ``info``;
+  ``smoothness`` scores the fluctuation wrapper puts in the last ``info``. The record's
+  ``return`` is the env's own: a reward penalty that reports what it subtracted in
+  ``info["action_penalty"]`` (:class:`smoothgym.wrappers.ActionRatePenalty`, the
+  ``action-penalty`` method) is added back, and its sum is the record's ``penalty`` (the agent
+  learns from the penalised reward, ``return - penalty``);
 * ``iteration`` / ``learn``, the learning-rate schedule, and the loop's part of
   ``state_dict`` / ``load_state_dict`` (counters, current observation, random streams, env).
 
@@ -22,8 +26,8 @@ The algorithms differ only at these points, which subclasses override:
 * :meth:`~OffPolicyAgent._store`: what a step stores (TD3: the transition with its methods'
   fields; the model-based agents: ``(observation, clean state)`` where the step started);
 * :meth:`~OffPolicyAgent._exploration_noise`: the noise in normalised units (TD3's std is in
-  normalised units, the model-based agents' in the env's units), or the whole exploration
-  action, :meth:`~OffPolicyAgent._explore` (SAC samples its stochastic policy);
+  normalised units, the model-based agents' in the env's units), and the action it is added
+  to, :meth:`~OffPolicyAgent._behaviour_action` (SAC: a draw of its stochastic policy);
 * :meth:`~OffPolicyAgent._gradient_steps`: how many updates follow ``n`` env steps, and
   :meth:`~OffPolicyAgent.update`, the updates themselves;
 * :meth:`~OffPolicyAgent._episode_state` / :meth:`~OffPolicyAgent._load_episode_state`: the
@@ -54,24 +58,28 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.algorithms.buffer import ReplayBuffer
-from agents.algorithms.envs import (
-    apply_methods,
-    check_action_space,
-    check_single_env,
-    float_observations,
-    normalised_actions,
-)
+from agents.algorithms.envs import normalised_actions
 from agents.methods.base import SmoothingMethod
 from agents.methods.registry import check_algorithm, method_records
-from agents.networks.actors import build_actor, resolve_actor_options
+from agents.networks.actors import resolve_actor_options
 from agents.utils import jsonable
 from smoothgym import validation
 
 LR_SCHEDULES = ("constant", "linear")
+#: The info key in which a reward penalty reports what it subtracted from the env's reward.
+PENALTY_KEY = "action_penalty"
 
 _C = TypeVar("_C", bound="OffPolicyConfig")
 _A = TypeVar("_A", bound="OffPolicyAgent")
+
+
+class Diverged(ArithmeticError):
+    """Training produced a non-finite loss, action or weight at ``step``: what follows would
+    learn nothing, so the run stops (``what`` names the quantity and its value)."""
+
+    def __init__(self, step: int, what: str) -> None:
+        super().__init__(f"training diverged at step {step}: {what}")
+        self.step, self.what = step, what
 
 
 def pickle_env(env: gym.Env) -> bytes | None:
@@ -105,6 +113,8 @@ class OffPolicyConfig:
     #: check -> the fields it applies to (a subclass lists its own); each check is
     #: ``smoothgym.validation``'s, which names the field and returns the canonical value.
     FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: field -> its ``--help`` text, for fields the run options' own table does not describe
+    FIELD_HELP: ClassVar[dict[str, str]] = {}
     _CHECKS: ClassVar[dict[str, Callable[[Any, str], Any]]] = {
         "positive_int": validation.positive_int,
         "nonnegative_int": validation.nonnegative_int,
@@ -168,6 +178,8 @@ class DeterministicActing:
     action_space: Any
     config: Any
     methods: list[Any]
+    global_step: int
+    last_losses: dict[str, torch.Tensor]
     _last_obs_batch: torch.Tensor | None = None
 
     def _act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - agents define it
@@ -236,6 +248,20 @@ class DeterministicActing:
         ``agents.train`` to progress.csv and TensorBoard); none by default."""
         return {}
 
+    def check_finite(self) -> None:
+        """:class:`Diverged` unless every loss of the last update and every network weight is
+        finite (one read of each parameter: for the moments before a checkpoint or an
+        evaluation, not for every update)."""
+        for name, loss in self.last_losses.items():
+            value = float(loss)
+            if not np.isfinite(value):
+                raise Diverged(self.global_step, f"the {name} loss is {value}")
+        for attr, module in vars(self).items():
+            if isinstance(module, nn.Module):
+                for pname, param in module.named_parameters():
+                    if not bool(torch.isfinite(param).all()):
+                        raise Diverged(self.global_step, f"{attr}.{pname} holds non-finite "
+                                                         f"values")
 
     def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
         """ValueError unless ``state`` has ``mine``'s values (the run's identity).
@@ -298,7 +324,8 @@ class OffPolicyAgent(DeterministicActing):
         self.global_step = 0
         self.n_updates = 0
         self.episodes = 0
-        self.ep_return = 0.0
+        self.ep_return = 0.0  # the env's own return (a reward penalty added back)
+        self.ep_penalty = 0.0  # the reward penalty subtracted in this episode
         self.ep_length = 0
         self.last_losses: dict[str, torch.Tensor] = {}
         self._last_obs_batch: torch.Tensor | None = None
@@ -324,13 +351,10 @@ class OffPolicyAgent(DeterministicActing):
         """One step's Gaussian exploration noise in normalised action units (float64)."""
         return self.rng.normal(0.0, self.config.exploration_noise, self.act_dim)
 
-    def _explore(self, obs: np.ndarray) -> np.ndarray:
-        """The exploration action (clipped to [-1, 1] by the loop) after ``random_steps``: the
-        deterministic action plus :meth:`_exploration_noise` (SAC: a draw of its policy)."""
-        action = self._act(obs)
-        if self.config.exploration_noise > 0:
-            action = action + self._exploration_noise()
-        return action
+    def _behaviour_action(self, obs: np.ndarray) -> np.ndarray:
+        """The action :meth:`explore` starts from after ``random_steps``: the deterministic
+        action (SAC: a draw of its stochastic policy, to which no noise is added)."""
+        return self._act(obs)
 
     def _gradient_steps(self, n_steps: int) -> int:
         """How many updates follow ``n_steps`` env steps (``gradient_steps`` per iteration)."""
@@ -359,35 +383,61 @@ class OffPolicyAgent(DeterministicActing):
 
     def collect(self, n_steps: int) -> list[dict[str, float]]:
         """Take ``n_steps`` env steps, storing each; returns the finished episodes' records."""
-        cfg, env, rng = self.config, self.env, self.rng
+        self.begin_collect()
+        finished: list[dict[str, float]] = []
+        for _ in range(n_steps):
+            acting = self.global_step >= self.config.random_steps
+            action = self._behaviour_action(self.obs) if acting else None
+            record = self.step_env(self.explore(action))
+            if record is not None:
+                finished.append(record)
+        return finished
+
+    def begin_collect(self) -> None:
+        """Before a batch of steps: the first reset (seeded), and the actor in eval mode."""
         if self.obs is None:
             self._reset(seed=self.seed)
         if self.actor.training:  # (a module's train() / eval() walks all its submodules)
             self.actor.eval()
-        finished: list[dict[str, float]] = []
-        for _ in range(n_steps):
-            if self.global_step < cfg.random_steps:
-                action = rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-            else:
-                action = np.clip(self._explore(self.obs), -1.0, 1.0, dtype=np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            self._store(action, float(reward), bool(terminated), next_obs)
-            self.global_step += 1
-            self.ep_return += float(reward)
-            self.ep_length += 1
-            if terminated or truncated:
-                finished.append(self._episode_record(info, bool(terminated)))
-                self.episodes += 1
-                self.ep_return, self.ep_length = 0.0, 0
-                self._reset()
-            else:
-                self._advance(next_obs, info)
-        return finished
+
+    def explore(self, action: np.ndarray | None) -> np.ndarray:
+        """The action to send in normalised units: uniform in [-1, 1] during the
+        ``random_steps`` (pass None), else the actor's ``action`` plus exploration noise,
+        clipped (one draw of ``rng`` per step either way)."""
+        if self.global_step < self.config.random_steps:
+            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        assert action is not None
+        if not np.isfinite(action).all():  # one check of act_dim numbers per step
+            raise Diverged(self.global_step, f"the actor's action is {np.asarray(action).tolist()}")
+        if getattr(self.config, "exploration_noise", 0.0) > 0:  # (SAC's draw is its noise)
+            action = action + self._exploration_noise()
+        return np.clip(action, -1.0, 1.0, dtype=np.float32)
+
+    def step_env(self, action: np.ndarray) -> dict[str, float] | None:
+        """Send ``action``, store the step, keep the episode's books; the finished episode's
+        record when this step ended one (and the env was reset), else None."""
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        self._store(action, float(reward), bool(terminated), next_obs)
+        self.global_step += 1
+        penalty = float(info.get(PENALTY_KEY, 0.0))
+        self.ep_return += float(reward) + penalty
+        self.ep_penalty += penalty
+        self.ep_length += 1
+        if terminated or truncated:
+            record = self._episode_record(info, bool(terminated))
+            self.episodes += 1
+            self.ep_return, self.ep_penalty, self.ep_length = 0.0, 0.0, 0
+            self._reset()
+            return record
+        self._advance(next_obs, info)
+        return None
 
     def _episode_record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, float]:
         rec = {"step": self.global_step, "episode": self.episodes + 1,
                "return": self.ep_return, "length": self.ep_length,
                "terminated": float(terminated)}
+        if self.ep_penalty:
+            rec["penalty"] = self.ep_penalty
         smooth = info.get("smoothness")
         if isinstance(smooth, Mapping):
             for key in ("fluctuation", "sm"):
@@ -428,6 +478,27 @@ class OffPolicyAgent(DeterministicActing):
             if callback is not None and callback(self, finished) is False:
                 break
         return self
+
+    def extension_changes(self, old_total: int, new_total: int) -> list[str]:
+        """What continuing this agent, trained toward ``old_total`` steps and now at
+        ``global_step``, to ``new_total`` changes against training ``new_total`` in one go
+        (empty: the extension is exact).
+
+        Two things can differ. The iteration that reached ``old_total`` was cut short when
+        ``train_freq`` does not divide it (fewer env steps, and its updates after them); and a
+        ``"linear"`` learning-rate schedule decayed toward ``old_total``, its horizon then.
+        """
+        cfg, step = self.config, self.global_step
+        changes = []
+        cut = step % cfg.train_freq
+        if cut and step >= old_total:
+            changes.append(f"the iteration that ended at step {step} was cut to {cut} env "
+                           f"steps (train_freq {cfg.train_freq}) and "
+                           f"{self._gradient_steps(cut)} update(s) at the old total")
+        if getattr(cfg, "lr_schedule", "constant") != "constant" and step > 0:
+            changes.append(f"the {cfg.lr_schedule} learning-rate schedule decayed toward step "
+                           f"{old_total} until step {step}, and toward {new_total} after it")
+        return changes
 
     # -- learning rates -----------------------------------------------------------------------
 
@@ -472,6 +543,7 @@ class OffPolicyAgent(DeterministicActing):
             "np_rng": self.rng.bit_generator.state,
             "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
                          "episodes": self.episodes, "ep_return": self.ep_return,
+                         "ep_penalty": self.ep_penalty,
                          "ep_length": self.ep_length},
             "obs": None if self.obs is None else np.asarray(self.obs).tolist(),
             **self._episode_state(),
@@ -485,7 +557,10 @@ class OffPolicyAgent(DeterministicActing):
         self.global_step, self.n_updates = int(c["global_step"]), int(c["n_updates"])
         self.episodes = int(c["episodes"])
         self.ep_return, self.ep_length = float(c["ep_return"]), int(c["ep_length"])
+        self.ep_penalty = float(c.get("ep_penalty", 0.0))  # absent in older checkpoints
         if state.get("env") is not None:
+            # The one place a run's file is unpickled (it can run code): a checkpoint's env, on
+            # resume of one's own run. Loading the file itself is weights-only.
             self._base_env = pickle.loads(state["env"])
             self.env = normalised_actions(self._base_env)
             self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
@@ -494,70 +569,7 @@ class OffPolicyAgent(DeterministicActing):
             # The env could not be pickled: abandon the in-progress episode and start a new one
             # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
             self._reset(seed=self.seed + self.global_step)
-            self.ep_return, self.ep_length = 0.0, 0
-
-
-class ActorCriticAgent(OffPolicyAgent):
-    """What TD3 and SAC share beyond the loop: the env stack with the smoothing methods, the
-    actor built from the registry (and the methods' ``make_actor``), a replay buffer with the
-    methods' fields and the previous observation they need, and the methods' loss terms.
-    """
-
-    algo: ClassVar[str] = ""
-    methods: list[Any]
-    action_space: Any
-    actor_name: str
-    actor_options: dict[str, Any]
-
-    def _setup(self, env: gym.Env, actor: Any, actor_options: Mapping[str, Any] | None,
-               seed: int, methods: Sequence[Any], device: str | torch.device) -> None:
-        """Check the methods, wrap the env, build the actor (seeded) and the loop's state
-        before the critic (sets everything but ``critic``, ``buffer`` and the optimizers)."""
-        self._init_common(actor, actor_options, seed, methods, device)
-        check_single_env(env, self.algo.upper())
-        env = apply_methods(env, self.methods, training=True)
-        #: the env's own action space (the agent acts in [-1, 1], RescaleAction maps onto it)
-        self.action_space = check_action_space(env, getattr(env.spec, "id", "env"))
-        self._base_env = float_observations(env)
-        self.env = normalised_actions(self._base_env)
-        self.obs_dim = int(self.env.observation_space.shape[0])
-        self.act_dim = int(self.env.action_space.shape[0])
-        torch.manual_seed(self.seed)
-        self.actor = build_actor(actor, self.obs_dim, self.act_dim, self.actor_options,
-                                 self.methods).to(self.device)
-
-    def _make_buffer(self) -> None:
-        """The replay buffer with the methods' fields, and the random streams (after every
-        network exists: the seed's torch stream has built them)."""
-        fields_ = frozenset().union(*(m.buffer_fields() for m in self.methods))
-        self.buffer = ReplayBuffer(self.config.buffer_size, self.obs_dim, self.act_dim, fields_)
-        self.gen = torch.Generator().manual_seed(self.seed)  # sampling + update noise
-        self.rng = np.random.default_rng(self.seed)  # random + exploration actions
-        self._init_loop()
-        self.prev_obs: np.ndarray | None = None  # the one before obs (= obs at an episode start)
-
-    def _begin_episode(self, info: Mapping[str, Any]) -> None:
-        self.prev_obs = self.obs
-
-    def _advance(self, next_obs: np.ndarray, info: Mapping[str, Any]) -> None:
-        self.prev_obs, self.obs = self.obs, next_obs
-
-    def _store(self, action: np.ndarray, reward: float, terminated: bool,
-               next_obs: np.ndarray) -> None:
-        """The transition, with the previous observation for the methods' buffer fields."""
-        self.buffer.add(self.obs, action, reward, terminated, next_obs, self.prev_obs)
-
-    def _gradient_steps(self, n_steps: int) -> int:
-        """``gradient_steps`` updates per ``train_freq`` env steps (fewer in a short last one)."""
-        return n_steps * self.config.gradient_steps // self.config.train_freq
-
-    def _episode_state(self) -> dict[str, Any]:
-        return {"prev_obs": None if self.prev_obs is None else np.asarray(self.prev_obs).tolist()}
-
-    def _load_episode_state(self, state: Mapping[str, Any]) -> None:
-        prev = state.get("prev_obs", state["obs"])
-        self.prev_obs = None if prev is None else np.asarray(prev, np.float32)
-
+            self.ep_return, self.ep_penalty, self.ep_length = 0.0, 0.0, 0
 
 
 def resolve_device(device: str | torch.device) -> torch.device:

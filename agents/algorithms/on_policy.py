@@ -283,6 +283,23 @@ class OnPolicyAgent(DeterministicActing):
                 break
         return self
 
+    def extension_changes(self, old_total: int, new_total: int) -> list[str]:
+        """What continuing this agent, trained toward ``old_total`` steps and now at
+        ``global_step``, to ``new_total`` changes against training ``new_total`` in one go
+        (empty: the extension is exact): a last rollout cut short at the old total, and a
+        ``"linear"`` learning-rate schedule (PPO's default) that decayed toward it."""
+        cfg, step = self.config, self.global_step
+        changes = []
+        cut = step % (cfg.num_steps * cfg.num_envs)
+        if cut and step >= old_total:
+            changes.append(f"the rollout that ended at step {step} was cut to {cut} env steps "
+                           f"(num_steps {cfg.num_steps} x num_envs {cfg.num_envs}) at the old "
+                           f"total")
+        if cfg.lr_schedule != "constant" and step > 0:
+            changes.append(f"the {cfg.lr_schedule} learning-rate schedule decayed toward step "
+                           f"{old_total} until step {step}, and toward {new_total} after it")
+        return changes
+
     def _apply_lr_schedule(self, total_steps: int) -> None:
         """``"linear"``: every rate at ``initial * (1 - (1 - final) * progress)`` before the
         iteration (CleanRL's ``anneal_lr`` with ``lr_final_fraction = 0``)."""

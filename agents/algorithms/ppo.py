@@ -85,6 +85,20 @@ class PPOConfig(OffPolicyConfig):
     log_std_init: float = 0.0
     critic_hidden_sizes: tuple[int, ...] = (64, 64)  # tanh
 
+    #: the help of the fields no other algorithm has (``python -m agents.train --help``)
+    FIELD_HELP: ClassVar[dict[str, str]] = {
+        "num_envs": "PPO sub-envs collected in lockstep (native vector envs where they exist)",
+        "num_steps": "PPO steps of each sub-env per rollout",
+        "num_minibatches": "PPO minibatches per epoch", "update_epochs": "PPO epochs per rollout",
+        "gae_lambda": "GAE lambda", "clip_coef": "PPO surrogate (and value) clip",
+        "clip_vloss": "clip the PPO value loss", "norm_adv": "normalise advantages per minibatch",
+        "ent_coef": "PPO entropy bonus", "vf_coef": "PPO value-loss weight",
+        "max_grad_norm": "PPO gradient-norm clip",
+        "target_kl": "stop PPO's epochs past this approximate KL (default: none)",
+        "normalize_obs": "PPO observation normalisation (the statistics are part of the policy)",
+        "normalize_reward": "PPO reward scaling by the running std of the discounted return",
+        "log_std_init": "PPO initial log std of the Gaussian policy",
+    }
     FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
         "positive_int": ("num_envs", "num_steps", "num_minibatches", "update_epochs"),
         "unit_interval": ("gamma", "gae_lambda", "lr_final_fraction"),

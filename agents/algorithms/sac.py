@@ -41,12 +41,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.algorithms.off_policy import ActorCriticAgent, OffPolicyConfig, pickle_env
+from agents.algorithms.actor_critic import ActorCriticAgent
+from agents.algorithms.off_policy import OffPolicyConfig, pickle_env
 from agents.methods.base import SmoothingMethod, UpdateContext
 from agents.methods.registry import method_records
 from agents.networks.actors import ActorFactory
 from agents.networks.critics import TwinCritic
-from agents.utils import jsonable
+from agents.utils import jsonable, polyak_update
 from smoothgym import validation
 
 __all__ = ["LOG_STD_MAX", "LOG_STD_MIN", "SAC", "SACConfig", "LogStd", "squashed_sample"]
@@ -79,6 +80,14 @@ class SACConfig(OffPolicyConfig):
     critic_hidden_sizes: tuple[int, ...] = (64, 64)  # ReLU
     log_std_hidden_sizes: tuple[int, ...] = (64, 64)  # ReLU; () = state-independent
 
+    #: the help of the fields no other algorithm has (``python -m agents.train --help``)
+    FIELD_HELP: ClassVar[dict[str, str]] = {
+        "alpha_lr": "SAC temperature learning rate", "init_alpha": "SAC initial temperature",
+        "autotune": "learn SAC's temperature for --target-entropy (--no-autotune: fixed)",
+        "target_entropy": "SAC target entropy (default: -act_dim)",
+        "target_update_interval": "updates between Polyak averages of the critic targets",
+        "log_std_hidden_sizes": "SAC log-std network widths (none: state-independent)",
+    }
     FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {
         "positive_int": ("buffer_size", "batch_size", "train_freq", "target_update_interval"),
         "nonnegative_int": ("learning_starts", "random_steps", "gradient_steps"),
@@ -184,7 +193,7 @@ class SAC(ActorCriticAgent):
     # -- acting -------------------------------------------------------------------------------
 
     @torch.no_grad()
-    def _explore(self, obs: np.ndarray) -> np.ndarray:
+    def _behaviour_action(self, obs: np.ndarray) -> np.ndarray:
         """A draw of the policy: ``tanh(mu(s) + sigma(s) eps)``, ``eps`` from ``rng``."""
         self._obs_np[0] = obs
         x = self._obs_t.to(self.device)
@@ -279,8 +288,7 @@ class SAC(ActorCriticAgent):
                     p.requires_grad_(True)
 
             if self.n_updates % cfg.target_update_interval == 0:
-                with torch.no_grad():
-                    torch._foreach_lerp_(self._target, self._online, cfg.tau)
+                polyak_update(self._target, self._online, cfg.tau)
         self.last_losses["critic"] = critic_loss.detach()
         self.last_losses["actor"] = actor_loss.detach()
         self._last_obs_batch = batch.obs

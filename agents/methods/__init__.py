@@ -39,6 +39,7 @@ from agents.methods.registry import (
     parse_method_spec,
     parse_methods,
     register_method,
+    trained_network,
 )
 
 __all__ = [
@@ -55,4 +56,5 @@ __all__ = [
     "parse_method_spec",
     "parse_methods",
     "register_method",
+    "trained_network",
 ]

@@ -21,7 +21,14 @@ hook                   called by the agent
                        the TD loss; PPO: the value loss)
 =====================  =====================================================================
 
-Several methods combine by summing their terms (``--actor lipsnet-l --method caps``).
+Several methods combine by summing their terms (``--actor lipsnet-l --method caps``). A method
+whose ``make_actor`` builds the actor network itself names that network in ``network`` (the
+LipsNet++ method, the actor methods): a run records it as the network it trains, and refuses
+it beside a non-default ``--actor`` or another such method
+(:func:`~agents.methods.registry.trained_network`). A method that wraps the evaluation env
+returns the torch counterpart of its wrappers from ``export_stage``
+(:mod:`agents.methods.stages`), so that an exported policy is the whole controller the
+evaluation scored.
 
 Every algorithm calls the hooks with the same :class:`UpdateContext`, whatever its policy: the
 loss hooks see the *deterministic policy* (TD3's actor; the mean action of SAC's squashed
@@ -123,6 +130,10 @@ class SmoothingMethod:
     #: whether ``wrap_env`` also takes a Gymnasium vector env (PPO's native vector envs);
     #: if not, an algorithm that collects on many envs vectorises the wrapped single envs
     vector_env: ClassVar[bool] = True
+    #: The actor network ``make_actor`` builds in place of the agent's (None: it keeps or wraps
+    #: the agent's actor). Recorded as the run's network
+    #: (:func:`~agents.methods.registry.trained_network`).
+    network: ClassVar[str | None] = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -150,6 +161,18 @@ class SmoothingMethod:
         """A scalar added to the critic loss, or None."""
         return None
 
+    def export_stage(self, env: gym.Env) -> Any:
+        """The torch counterpart of this method's evaluation wrappers, for an exported policy.
+
+        ``env`` is what ``wrap_env(..., training=False)`` returned. Return a
+        :class:`agents.methods.stages.ControllerStage` (the wrappers' observation and action
+        transforms, their state as explicit inputs and outputs), or None when ``wrap_env``
+        leaves the evaluation env unchanged (the default). ``agents.export`` refuses a method
+        that wraps the evaluation env and returns None: the exported model would not be the
+        controller ``agents.evaluate`` scores.
+        """
+        return None
+
     def options(self) -> dict[str, Any]:
         """The hyperparameters, as recorded in config.json and the evaluation JSON."""
         return asdict(self)
@@ -157,3 +180,4 @@ class SmoothingMethod:
     @classmethod
     def option_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+

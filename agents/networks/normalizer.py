@@ -7,8 +7,10 @@ statistics belong to the trained policy, so they live in a module beside the act
     >>> import torch
     >>> norm = ObservationNormalizer(2)
     >>> norm.update(torch.tensor([[1.0, 2.0], [3.0, 6.0]]))
-    >>> norm.mean.tolist(), [round(v, 4) for v in norm.var.tolist()]
-    ([2.0, 4.0], [1.0, 4.0])
+    >>> [round(v, 3) for v in norm.mean.tolist()], [round(v, 3) for v in norm.var.tolist()]
+    ([2.0, 4.0], [1.0, 4.001])
+
+(the batch's own mean and variance up to the initial count of 1e-4, as in Gymnasium).
 """
 
 from __future__ import annotations

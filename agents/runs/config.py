@@ -3,9 +3,10 @@ resolves one from the options a user gives (the command line, a sweep point, a c
 :func:`agents.runs.options.make_run_config` from a table of the options' names).
 
 Resolution order: the defaults of :class:`RunConfig` and of the algorithm's config (TD3: the
-paper's table 13, INFADP: table 9, SPIL: table 10) < the env's paper preset for the actor and,
-for TD3, the env's TD3 overrides (:mod:`agents.runs.presets`; ``paper_defaults`` drops the
-latter) < the options given. ``config.json`` is :meth:`RunConfig.to_dict`; a run read back
+paper's table 13, INFADP: table 9, SPIL: table 10) < the env's table in the algorithm's
+hyperparameter file (``agents/hyperparams/<algo>.toml``, :mod:`agents.runs.hyperparams`: the
+actor's options on the env and the algorithm's values that differ there; ``paper_defaults``
+drops the latter) < the options given. ``config.json`` is :meth:`RunConfig.to_dict`; a run read back
 with :meth:`RunConfig.from_dict` equals the one written.
 
     >>> from agents.runs import make_run_config
@@ -21,31 +22,32 @@ with :meth:`RunConfig.from_dict` equals the one written.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import platform
 import subprocess
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agents.algorithms import ALGORITHMS, config_fields
-from agents.methods.registry import MethodSpec, check_algorithm, parse_methods
+from agents.methods.registry import MethodSpec, check_algorithm, parse_methods, trained_network
 from agents.networks.actors import actor_spec, resolve_actor_options
-from agents.runs.presets import (
-    preset_options,
-    preset_source,
-    preset_td3_options,
-    preset_td3_source,
-)
 from agents.utils import jsonable
 from smoothgym import validation
 from smoothgym.noise import NoiseSpec
 
-__all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig",
+if TYPE_CHECKING:
+    from agents.runs.hyperparams import EnvHyperparams
+
+__all__ = ["BEST_CRITERIA", "DEFAULT_EVAL_SEED", "RESUME_MUTABLE", "RunConfig", "config_hash",
            "resolve_options", "versions"]
 
+#: The largest run seed: NumPy's legacy RandomState, which some envs seed, takes 32 bits.
+MAX_SEED = 2**32 - 1
 #: Evaluation episodes start from reset(seed=DEFAULT_EVAL_SEED + i), away from training seeds.
 DEFAULT_EVAL_SEED = 1_000_000
 
@@ -77,7 +79,9 @@ class RunConfig:
     keys of a sweep's ``[train]``: ``total_steps`` is ``--total-steps``). ``algo_config`` is
     the algorithm's own config dataclass (:data:`agents.algorithms.ALGORITHMS`; config.json
     stores it under the algorithm's name, ``"td3"``, ``"infadp"`` or ``"spil"``).
-    ``actor_options`` are the resolved actor options, ``methods`` the smoothing methods.
+    ``actor_options`` are the resolved actor options, ``methods`` the smoothing methods,
+    ``network`` the actor network trained (derived: ``actor``, or the network a method builds
+    in its place, e.g. ``lipsnet++``; :func:`agents.methods.trained_network`).
     """
 
     env: str = field(default="", metadata=_cli(
@@ -97,12 +101,13 @@ class RunConfig:
         "actor network: lipsnet-g, lipsnet-g-env, lipsnet-l, lipsnet-l-env, mlp, mlp-sn"))
     actor_options: dict[str, Any] = field(default_factory=dict)
     methods: tuple[MethodSpec, ...] = ()
+    network: str = ""
     preset: str | None = None
-    seed: int = field(default=0, metadata=_cli("seed of everything random (>= 0)"))
+    seed: int = field(default=0, metadata=_cli("seed of everything random (0 to 2**32 - 1)"))
     obs_noise: float | list[float] | str = field(default=0.0, metadata=_cli(
         "training observation noise U(-S, S): one number, one per dimension, or 'paper' "
         "(the env's paper noise level)", kind="noise"))
-    total_steps: int = field(default=100_000, metadata=_cli("env steps to train for"))
+    total_steps: int = field(default=100_000, metadata=_cli("env steps to train for (>= 1)"))
     checkpoint_every: int = field(default=10_000, metadata=_cli(
         "env steps between checkpoints (>= 1)"))
     eval_episodes: int = field(default=10, metadata=_cli(
@@ -131,6 +136,9 @@ class RunConfig:
     algo_config: Any = field(default_factory=_default_algo_config)
     training_path: str | None = None
     versions: dict[str, Any] = field(default_factory=dict)
+    #: each --resume that raised total_steps: the step, the old and new totals, and what it
+    #: changed against training the new total in one go (empty when exact)
+    extensions: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.methods = parse_methods(self.methods)
@@ -139,15 +147,21 @@ class RunConfig:
     def validate(self) -> None:
         """ValueError naming the flag of the first bad value."""
         for key, check in (("seed", validation.nonnegative_int),
-                           ("total_steps", validation.nonnegative_int),
+                           ("total_steps", validation.positive_int),
                            ("checkpoint_every", validation.positive_int),
                            ("eval_episodes", validation.nonnegative_int),
                            ("eval_seed", validation.nonnegative_int),
                            ("log_every", validation.positive_int),
                            ("eval_every", validation.nonnegative_int)):
             setattr(self, key, check(getattr(self, key), "--" + key.replace("_", "-")))
+        for key in ("seed", "eval_seed"):
+            if getattr(self, key) > MAX_SEED:
+                raise ValueError(f"--{key.replace('_', '-')} must be at most 2**32 - 1 (the "
+                                 f"largest seed every env's random generator takes), got "
+                                 f"{getattr(self, key)}")
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
+        self.network = trained_network(self.actor, self.methods)
         config_cls = ALGORITHMS[self.algo].classes()[1]
         if not isinstance(self.algo_config, config_cls):
             raise ValueError(f"algo_config of --algo {self.algo} must be a "
@@ -211,12 +225,14 @@ class RunConfig:
         return cls(**d, algo_config=config_cls.from_dict(table or {}))
 
 
-#: Options that may differ on resume (they do not change what is computed).
+#: Options that may differ on resume: they do not change what is computed, except that raising
+#: ``total_steps`` (extending a run) can, when a cut last iteration or a linear learning-rate
+#: schedule is involved; config.json's ``extensions`` records exactly what it changed.
 RESUME_MUTABLE = frozenset({"total_steps", "checkpoint_every", "eval_episodes", "eval_seed",
                             "log_every", "score_all_steps", "eval_every", "eval_obs_noise",
                             "eval_env_kwargs", "best_criterion"})
 #: Fields that are not the run's identity (recorded for information).
-INFORMATIONAL = frozenset({"versions", "training_path"})
+INFORMATIONAL = frozenset({"versions", "training_path", "network", "extensions"})
 
 
 def identity(run: RunConfig) -> dict[str, Any]:
@@ -224,6 +240,29 @@ def identity(run: RunConfig) -> dict[str, Any]:
     informational fields (a checkpoint continues a run only if these agree)."""
     skip = RESUME_MUTABLE | INFORMATIONAL
     return {k: v for k, v in run.to_dict().items() if k not in skip}
+
+
+def recorded_identity(run: Mapping[str, Any]) -> dict[str, Any]:
+    """:func:`identity` of a recorded run (config.json, a policy's ``run``), normalised through
+    :class:`RunConfig` so that files written before a field existed compare equal; the raw
+    record without the resumable fields when it does not read back."""
+    try:
+        return identity(RunConfig.from_dict(run))
+    except (ValueError, TypeError, KeyError):
+        skip = RESUME_MUTABLE | INFORMATIONAL
+        return {k: v for k, v in jsonable(dict(run)).items() if k not in skip}
+
+
+def config_hash(run: RunConfig | Mapping[str, Any]) -> str:
+    """16 hex digits of the SHA-256 of a run's :func:`identity` (canonical JSON).
+
+    Policy files, evaluations and sweep results carry it, so that a file that belongs to
+    another run (a swapped ``policy.pt``, a copied evaluation) is recognised and refused. An
+    extended run (``total_steps`` raised) keeps its hash.
+    """
+    ident = identity(run) if isinstance(run, RunConfig) else recorded_identity(run)
+    text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 # -- resolution -------------------------------------------------------------------------------
@@ -242,7 +281,8 @@ ACTOR_FLAGS = {"hidden_sizes": "--actor-hidden", "k_hidden_sizes": "--k-hidden",
                "k_init": "--k-init", "penalty": "--penalty", "eps": "--lipsnet-eps",
                "norm": "--norm", "layer_norms": "--layer-norms"}
 #: Options that are not part of the run's configuration (how to run it).
-PROCESS_KEYS = frozenset({"out", "resume", "overwrite", "threads", "progress", "tensorboard"})
+PROCESS_KEYS = frozenset({"out", "resume", "overwrite", "threads", "progress", "tensorboard",
+                          "track"})
 
 
 def _option_value(key: str, value: Any) -> Any:
@@ -259,14 +299,20 @@ def actor_overrides(given: Mapping[str, Any]) -> dict[str, Any]:
             **dict(given.get("actor_option") or {})}
 
 
-def resolve_options(given: Mapping[str, Any]) -> RunConfig:
+def resolve_options(given: Mapping[str, Any],
+                    hyperparams: EnvHyperparams | None = None) -> RunConfig:
     """The full configuration of a new run from canonical options (dest -> value, as
     :func:`agents.runs.options.options_from_mapping` and the command line give them);
-    ValueError naming the first bad option, before anything is built. From a table of the
-    options' own names, :func:`agents.runs.options.make_run_config`."""
+    ValueError naming the first bad option, before anything is built.
+
+    ``hyperparams`` is the env's table (:mod:`agents.runs.hyperparams`): its options for the
+    run's actor come under the given ones, and config.json's ``preset`` names it. Its other
+    options are merged into ``given`` by :func:`agents.runs.options.resolve_run`, which is
+    what the command line, the sweeps and :func:`~agents.runs.options.make_run_config` call.
+    """
     if not given.get("env"):
         raise ValueError("--env is required for a new run (or --resume OUT to continue one)")
-    env_id, actor = given["env"], given.get("actor", "mlp")
+    actor = given.get("actor", "mlp")
     actor_spec(actor)  # unknown actor -> ValueError listing the valid names
     algo = given.get("algo", "td3")
     if algo not in ALGORITHMS:
@@ -278,26 +324,28 @@ def resolve_options(given: Mapping[str, Any]) -> RunConfig:
     if foreign:
         raise ValueError(f"{_flag(foreign[0])} does not apply to --algo {algo} (it is a "
                          f"flag of {', '.join(shared[foreign[0]])})")
-    td3_preset = {} if given.get("paper_defaults") or algo != "td3" else \
-        preset_td3_options(env_id)
-    algo_config = config_cls(**{**td3_preset, **{k: given[k] for k in own if k in given}})
+    algo_config = config_cls(**{k: given[k] for k in own if k in given})
     allowed = set(actor_spec(actor).defaults)
+    preset = {} if hyperparams is None else dict(hyperparams.actors.get(actor, {}))
+    where = "" if hyperparams is None else f" ({hyperparams.file} [{hyperparams.env}])"
+    for key in preset:
+        if key not in allowed:
+            raise ValueError(f"actor option {key}{where} does not apply to actor {actor!r} "
+                             f"(its options: {', '.join(sorted(allowed)) or 'none'})")
     overrides = actor_overrides(given)
     for key in overrides:
         if key not in allowed:
             flag = ACTOR_FLAGS.get(key, f"--actor-option {key}")
             raise ValueError(f"{flag} does not apply to actor {actor!r} "
                              f"(its options: {', '.join(sorted(allowed)) or 'none'})")
-    options = resolve_actor_options(actor, {**preset_options(env_id, actor), **overrides})
+    preset = {k: _option_value(k, v) for k, v in preset.items()}
+    options = resolve_actor_options(actor, {**preset, **overrides})
     run_keys = {f.name for f in fields(RunConfig) if "cli" in f.metadata}
     values = {k: given[k] for k in run_keys if k in given and given[k] is not None
               or k == "eval_obs_noise" and k in given}
-    source = preset_source(env_id)
-    if td3_preset:
-        td3_source = f"TD3: {preset_td3_source(env_id)}"
-        source = f"{source}; {td3_source}" if source else td3_source
     return RunConfig(**values, actor_options=jsonable(options),
-                     methods=parse_methods(given.get("method")), preset=source,
+                     methods=parse_methods(given.get("method")),
+                     preset=None if hyperparams is None else hyperparams.describe(),
                      algo_config=algo_config, versions=versions())
 
 
@@ -325,8 +373,9 @@ def check_resume_options(given: Mapping[str, Any], run: RunConfig) -> None:
             saved, value = run.obs_noise, NoiseSpec(value, "--obs-noise").value
         elif key == "method":
             saved, value = run.methods, parse_methods(value)
-        elif key in ("paper_defaults", "config_file"):
-            flag = "--config" if key == "config_file" else "--paper-defaults"
+        elif key in ("paper_defaults", "config_file", "hyperparams"):
+            flag = {"config_file": "--config", "paper_defaults": "--paper-defaults",
+                    "hyperparams": "--hyperparams"}[key]
             raise ValueError(f"--resume continues a run with its own configuration; do not "
                              f"give {flag}")
         else:
@@ -349,6 +398,6 @@ def versions() -> dict[str, Any]:
                                 capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = None
-    return {"python": platform.python_version(), "torch": torch.__version__,
+    return {"python": platform.python_version(), "torch": str(torch.__version__),
             "numpy": np.__version__, "gymnasium": gymnasium.__version__,
             "smoothgym": getattr(smoothgym, "__version__", None), "git_commit": commit}
