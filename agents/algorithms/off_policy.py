@@ -1,7 +1,7 @@
-"""The off-policy interaction loop, written once for TD3 and the model-based agents.
+"""The off-policy interaction loop, written once for TD3, SAC and the model-based agents.
 
-TD3 (:mod:`agents.algorithms.td3`) and INFADP / SPIL (:mod:`agents.algorithms.model_based`) train
-the same way:
+TD3 (:mod:`agents.algorithms.td3`), SAC (:mod:`agents.algorithms.sac`) and INFADP / SPIL
+(:mod:`agents.algorithms.model_based`) train the same way:
 take ``train_freq`` env steps, store what each step saw in a replay buffer, then make a batch
 of updates from it; checkpoints happen only between such iterations, where the whole state is
 known. :class:`OffPolicyAgent` owns that loop and everything around it:
@@ -26,7 +26,8 @@ The algorithms differ only at these points, which subclasses override:
 * :meth:`~OffPolicyAgent._store`: what a step stores (TD3: the transition with its methods'
   fields; the model-based agents: ``(observation, clean state)`` where the step started);
 * :meth:`~OffPolicyAgent._exploration_noise`: the noise in normalised units (TD3's std is in
-  normalised units, the model-based agents' in the env's units);
+  normalised units, the model-based agents' in the env's units), and the action it is added
+  to, :meth:`~OffPolicyAgent._behaviour_action` (SAC: a draw of its stochastic policy);
 * :meth:`~OffPolicyAgent._gradient_steps`: how many updates follow ``n`` env steps, and
   :meth:`~OffPolicyAgent.update`, the updates themselves;
 * :meth:`~OffPolicyAgent._episode_state` / :meth:`~OffPolicyAgent._load_episode_state`: the
@@ -48,7 +49,7 @@ from __future__ import annotations
 
 import contextlib
 import pickle
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, fields
 from typing import Any, ClassVar, TypeVar
 
@@ -58,6 +59,10 @@ import torch
 from torch import nn
 
 from agents.algorithms.envs import normalised_actions
+from agents.methods.base import SmoothingMethod
+from agents.methods.registry import check_algorithm, method_records
+from agents.networks.actors import resolve_actor_options
+from agents.utils import jsonable
 from smoothgym import validation
 
 LR_SCHEDULES = ("constant", "linear")
@@ -108,6 +113,8 @@ class OffPolicyConfig:
     #: check -> the fields it applies to (a subclass lists its own); each check is
     #: ``smoothgym.validation``'s, which names the field and returns the canonical value.
     FIELD_CHECKS: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: field -> its ``--help`` text, for fields the run options' own table does not describe
+    FIELD_HELP: ClassVar[dict[str, str]] = {}
     _CHECKS: ClassVar[dict[str, Callable[[Any, str], Any]]] = {
         "positive_int": validation.positive_int,
         "nonnegative_int": validation.nonnegative_int,
@@ -159,14 +166,21 @@ def scheduled_lr(initial: float, schedule: str, final_fraction: float, progress:
 
 
 class DeterministicActing:
-    """``policy`` / ``predict`` for an agent with ``actor``, ``action_space`` and ``_act(obs)``.
+    """``policy`` / ``predict`` for an agent with ``actor``, ``action_space`` and ``_act(obs)``,
+    and what every agent shares around its policy: the common arguments, the methods' loss
+    terms, the checkpoint identity, the logged K(x) statistics.
 
-    Shared by TD3 and the model-based agents: both act in normalised units [-1, 1] and map them
-    affinely onto the env's bounds, as ``RescaleAction`` does.
+    Shared by TD3, SAC, PPO and the model-based agents: all act in normalised units [-1, 1] and
+    map them affinely onto the env's bounds, as ``RescaleAction`` does.
     """
 
     actor: nn.Module
     action_space: Any
+    config: Any
+    methods: list[Any]
+    global_step: int
+    last_losses: dict[str, torch.Tensor]
+    _last_obs_batch: torch.Tensor | None = None
 
     def _act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - agents define it
         raise NotImplementedError
@@ -185,6 +199,86 @@ class DeterministicActing:
         space = self.action_space
         a = self.policy(np.asarray(obs, dtype=np.float32))
         return (space.low + (a + 1.0) * 0.5 * (space.high - space.low)).astype(space.dtype)
+
+    def _init_common(self, actor: Any, actor_options: Mapping[str, Any] | None, seed: int,
+                     methods: Sequence[Any], device: str | torch.device) -> None:
+        """``seed``, ``methods`` (checked, and against the agent's ``algo``), ``device``,
+        ``actor_name`` and the resolved ``actor_options`` (TD3, SAC, PPO)."""
+        self.seed = validation.nonnegative_int(seed, "seed")
+        self.methods = list(methods)
+        for m in self.methods:
+            if not isinstance(m, SmoothingMethod):
+                raise TypeError(f"methods must be SmoothingMethod instances, got {m!r}")
+        check_algorithm(self.methods, getattr(self, "algo", ""))
+        self.device = resolve_device(device)
+        self.actor_name = actor if isinstance(actor, str) else getattr(actor, "__name__", "custom")
+        self.actor_options = (resolve_actor_options(actor, actor_options)
+                              if isinstance(actor, str) else dict(actor_options or {}))
+
+    def _identity(self) -> dict[str, Any]:
+        """What a checkpoint must agree on to be loaded into this agent."""
+        return {"config": self.config.to_dict(), "actor_name": self.actor_name,
+                "actor_options": jsonable(self.actor_options),
+                "methods": method_records(self.methods), "dims": (self.obs_dim, self.act_dim)}
+
+    def _method_terms(self, hook: str, ctx: Any) -> list[torch.Tensor]:
+        """The non-None results of every method's ``hook(ctx)`` (summed into the loss)."""
+        terms = []
+        for m in self.methods:
+            term = getattr(m, hook)(ctx)
+            if term is not None:
+                terms.append(term)
+        return terms
+
+    def lipschitz_stats(self) -> dict[str, float]:
+        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
+        fn = getattr(self.actor, "lipschitz", None)
+        if fn is None or self._last_obs_batch is None:
+            return {}
+        try:
+            with torch.no_grad():
+                k = fn(self._last_obs_batch).reshape(-1)
+        except (AttributeError, NotImplementedError):
+            return {}
+        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
+                "k_min": float(k.min()), "k_max": float(k.max())}
+
+    def training_scalars(self) -> dict[str, float]:
+        """The algorithm's own training scalars beyond losses and K(x) (logged by
+        ``agents.train`` to progress.csv and TensorBoard); none by default."""
+        return {}
+
+    def check_finite(self) -> None:
+        """:class:`Diverged` unless every loss of the last update and every network weight is
+        finite (one read of each parameter: for the moments before a checkpoint or an
+        evaluation, not for every update)."""
+        for name, loss in self.last_losses.items():
+            value = float(loss)
+            if not np.isfinite(value):
+                raise Diverged(self.global_step, f"the {name} loss is {value}")
+        for attr, module in vars(self).items():
+            if isinstance(module, nn.Module):
+                for pname, param in module.named_parameters():
+                    if not bool(torch.isfinite(param).all()):
+                        raise Diverged(self.global_step, f"{attr}.{pname} holds non-finite "
+                                                         f"values")
+
+    def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
+        """ValueError unless ``state`` has ``mine``'s values (the run's identity).
+
+        The checkpoint's config is read back through the config class first, so that one
+        written before a field existed compares equal with that field at its default.
+        """
+        for key, expected in mine.items():
+            got = state.get(key, [] if key == "methods" else None)
+            if key == "dims" and got is not None:
+                got = tuple(got)
+            if key == "config" and isinstance(got, Mapping):
+                with contextlib.suppress(TypeError, ValueError):  # if so, compared as it is
+                    got = type(self.config).from_dict(got).to_dict()
+            if got != expected:
+                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
+                                 f"this run has {expected!r}")
 
 
 class OffPolicyAgent(DeterministicActing):
@@ -257,6 +351,11 @@ class OffPolicyAgent(DeterministicActing):
         """One step's Gaussian exploration noise in normalised action units (float64)."""
         return self.rng.normal(0.0, self.config.exploration_noise, self.act_dim)
 
+    def _behaviour_action(self, obs: np.ndarray) -> np.ndarray:
+        """The action :meth:`explore` starts from after ``random_steps``: the deterministic
+        action (SAC: a draw of its stochastic policy, to which no noise is added)."""
+        return self._act(obs)
+
     def _gradient_steps(self, n_steps: int) -> int:
         """How many updates follow ``n_steps`` env steps (``gradient_steps`` per iteration)."""
         return self.config.gradient_steps if n_steps > 0 else 0
@@ -288,7 +387,8 @@ class OffPolicyAgent(DeterministicActing):
         finished: list[dict[str, float]] = []
         for _ in range(n_steps):
             acting = self.global_step >= self.config.random_steps
-            record = self.step_env(self.explore(self._act(self.obs) if acting else None))
+            action = self._behaviour_action(self.obs) if acting else None
+            record = self.step_env(self.explore(action))
             if record is not None:
                 finished.append(record)
         return finished
@@ -297,7 +397,8 @@ class OffPolicyAgent(DeterministicActing):
         """Before a batch of steps: the first reset (seeded), and the actor in eval mode."""
         if self.obs is None:
             self._reset(seed=self.seed)
-        self.actor.eval()
+        if self.actor.training:  # (a module's train() / eval() walks all its submodules)
+            self.actor.eval()
 
     def explore(self, action: np.ndarray | None) -> np.ndarray:
         """The action to send in normalised units: uniform in [-1, 1] during the
@@ -308,7 +409,7 @@ class OffPolicyAgent(DeterministicActing):
         assert action is not None
         if not np.isfinite(action).all():  # one check of act_dim numbers per step
             raise Diverged(self.global_step, f"the actor's action is {np.asarray(action).tolist()}")
-        if self.config.exploration_noise > 0:
+        if getattr(self.config, "exploration_noise", 0.0) > 0:  # (SAC's draw is its noise)
             action = action + self._exploration_noise()
         return np.clip(action, -1.0, 1.0, dtype=np.float32)
 
@@ -355,7 +456,8 @@ class OffPolicyAgent(DeterministicActing):
         n_updates = self._gradient_steps(n)
         if len(self.buffer) >= max(cfg.learning_starts, 1) and n_updates > 0:
             self._apply_lr_schedule(total_steps)
-            self.actor.train()
+            if not self.actor.training:
+                self.actor.train()
             self.update(n_updates)
         return finished
 
@@ -398,21 +500,6 @@ class OffPolicyAgent(DeterministicActing):
                            f"{old_total} until step {step}, and toward {new_total} after it")
         return changes
 
-    def check_finite(self) -> None:
-        """:class:`Diverged` unless every loss of the last update and every network weight is
-        finite (one read of each parameter: for the moments before a checkpoint or an
-        evaluation, not for every update)."""
-        for name, loss in self.last_losses.items():
-            value = float(loss)
-            if not np.isfinite(value):
-                raise Diverged(self.global_step, f"the {name} loss is {value}")
-        for attr, module in vars(self).items():
-            if isinstance(module, nn.Module):
-                for pname, param in module.named_parameters():
-                    if not bool(torch.isfinite(param).all()):
-                        raise Diverged(self.global_step, f"{attr}.{pname} holds non-finite "
-                                                         f"values")
-
     # -- learning rates -----------------------------------------------------------------------
 
     def _scheduled_optimizers(self) -> list[torch.optim.Optimizer]:
@@ -437,44 +524,7 @@ class OffPolicyAgent(DeterministicActing):
             for group, lr in zip(opt.param_groups, lrs, strict=True):
                 group["lr"] = lr
 
-    # -- what training logs -------------------------------------------------------------------
-
-    def lipschitz_stats(self) -> dict[str, float]:
-        """K(x) mean / std / min / max on the latest actor batch (LipsNet-style actors only)."""
-        fn = getattr(self.actor, "lipschitz", None)
-        if fn is None or self._last_obs_batch is None:
-            return {}
-        try:
-            with torch.no_grad():
-                k = fn(self._last_obs_batch).reshape(-1)
-        except (AttributeError, NotImplementedError):
-            return {}
-        return {"k_mean": float(k.mean()), "k_std": float(k.std()) if k.numel() > 1 else 0.0,
-                "k_min": float(k.min()), "k_max": float(k.max())}
-
-    def training_scalars(self) -> dict[str, float]:
-        """The algorithm's own training scalars beyond losses and K(x) (logged by
-        ``agents.train`` to progress.csv and TensorBoard); none by default."""
-        return {}
-
     # -- state --------------------------------------------------------------------------------
-
-    def _check_identity(self, state: Mapping[str, Any], mine: Mapping[str, Any]) -> None:
-        """ValueError unless ``state`` has ``mine``'s values (the run's identity).
-
-        The checkpoint's config is read back through the config class first, so that one
-        written before a field existed compares equal with that field at its default.
-        """
-        for key, expected in mine.items():
-            got = state.get(key, [] if key == "methods" else None)
-            if key == "dims" and got is not None:
-                got = tuple(got)
-            if key == "config" and isinstance(got, Mapping):
-                with contextlib.suppress(TypeError, ValueError):  # if so, compared as it is
-                    got = type(self.config).from_dict(got).to_dict()
-            if got != expected:
-                raise ValueError(f"checkpoint mismatch in {key}: checkpoint has {got!r}, "
-                                 f"this run has {expected!r}")
 
     def _load_networks(self, state: Mapping[str, Any], names: tuple[str, ...]) -> None:
         """Load the modules ``names`` and both optimizers; ValueError if they do not fit."""
@@ -520,3 +570,19 @@ class OffPolicyAgent(DeterministicActing):
             # from a seed fixed by the step count (deterministic, but not the uninterrupted run).
             self._reset(seed=self.seed + self.global_step)
             self.ep_return, self.ep_penalty, self.ep_length = 0.0, 0.0, 0
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``"auto"`` -> CUDA when available, else CPU; ValueError for an unusable device."""
+    if isinstance(device, str) and device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}") from exc
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but CUDA is not available (use --device cpu "
+                         "or auto)")
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}")
+    return dev

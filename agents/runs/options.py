@@ -26,7 +26,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from agents.algorithms import ALGORITHMS, config_fields
+from agents.algorithms import ALGORITHMS, config_fields, config_help
 from agents.runs.config import ALGO_KEYS, PROCESS_KEYS, RunConfig, resolve_options
 from agents.runs.hyperparams import NOT_IN_TABLES, EnvHyperparams, read_tables
 from smoothgym.noise import PAPER, NoiseSpec
@@ -205,17 +205,18 @@ def _run_options() -> list[Option]:
 
 def _algo_options() -> list[Option]:
     """One option per algorithm-config field (a name several configs share is one option)."""
-    out = []
+    out, helps = [], {**config_help(), **ALGO_HELP}
     for name, per_algo in config_fields().items():
         default = next(iter(per_algo.values()))
-        kind = "bool" if isinstance(default, bool) else _KINDS.get(type(default), "str")
+        # a field whose default is None (SAC's target_entropy, PPO's target_kl) takes a number
+        kind = "bool" if isinstance(default, bool) else _KINDS.get(type(default), "float")
         shown = {(" ".join(map(str, v)) if isinstance(v, tuple) else str(v)) for v in
                  per_algo.values()}
         defaults = (f"default: {shown.pop()}" if len(shown) == 1 else "defaults: " + ", ".join(
             f"{a} {' '.join(map(str, v)) if isinstance(v, tuple) else v}"
             for a, v in per_algo.items()))
         text = f"[{', '.join(per_algo)}] ({defaults})"
-        comment = ALGO_HELP.get(name, "")
+        comment = helps.get(name, "")
         out.append(Option(ALGO_KEYS.get(name, name), name, kind,
                           f"{comment} {text}" if comment else text, "algo",
                           ALGO_CHOICES.get(name)))

@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.runs.agent import check_buildable
 from agents.runs.config import RunConfig, config_hash
 from agents.runs.evaluate import EvalProtocol, check_env_kwargs
 from agents.runs.files import check_name
-from agents.runs.lifecycle import check_buildable
 from agents.runs.options import options_from_mapping, resolve_run
 from agents.utils import tomllib
 from smoothgym import validation
