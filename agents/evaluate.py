@@ -9,6 +9,8 @@ the default). ``--env-kwargs JSON`` passes keyword arguments to the evaluation e
 ``gym.make`` (e.g. ``'{"init_low": -0.5, "init_high": 0.5}'``: the double integrator's starts
 U[-0.5, 0.5]^2; ``'{"init_errors": [0, 0, 0, 0]}'``: the vehicles start on the reference).
 ``--record-video DIR`` writes a video of every episode (the same episodes, the same scores).
+``zoo:NAME`` evaluates an entry of the model zoo (:mod:`agents.runs.zoo`), by default under
+the protocol its recorded numbers come from (the flags given replace its parts).
 """
 
 from __future__ import annotations
@@ -18,56 +20,21 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.runs.config import DEFAULT_EVAL_SEED
-from agents.runs.evaluate import (
-    TRAIN_NOISE,
-    EvalProtocol,
-    constant_action_note,
-    evaluate_run,
-    format_table,
-)
+from agents.runs.eval_flags import add_protocol_flags, parse_eval_noise, protocol_from_args
+from agents.runs.evaluate import constant_action_note, evaluate_run, format_table
 from agents.runs.files import check_output_file, write_json_safely
-from agents.runs.options import parse_env_kwargs, parse_noise_word
+from agents.runs.zoo import resolve_run
 
-__all__ = ["build_parser", "main"]
-
-
-def parse_eval_noise(text: str) -> float | str:
-    """One evaluation noise level: a number >= 0, 'paper' (the env's) or 'train' (the run's)."""
-    if text == TRAIN_NOISE:
-        return text
-    try:
-        return parse_noise_word(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(
-            f"invalid noise level {text!r}: expected a number >= 0, 'paper' (the env's paper "
-            f"noise) or 'train' (the run's training noise)") from None
+__all__ = ["build_parser", "main", "parse_eval_noise"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m agents.evaluate",
         description="Evaluate a trained run: return and action fluctuation per noise level.")
-    p.add_argument("run_dir", help="a run directory written by agents.train")
-    p.add_argument("--episodes", type=int, default=10, help="episodes per noise level (10)")
-    p.add_argument("--obs-noise", type=parse_eval_noise, nargs="+", default=None, metavar="S",
-                   help="observation noise levels U(-S, S): numbers, 'paper' (the env's paper "
-                        "noise level) or 'train' (the run's training noise; the default)")
-    p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
-                   help=f"episode i starts from reset(seed=SEED + i), SEED >= 0 "
-                        f"({DEFAULT_EVAL_SEED})")
-    p.add_argument("--env-kwargs", type=parse_env_kwargs, default=None, metavar="JSON",
-                   help="keyword arguments of the evaluation env's gym.make, a JSON object "
-                        "(default: the run's --eval-env-kwargs, else its --env-kwargs; '{}' = "
-                        "the env's own), e.g. '{\"init_low\": -0.5, \"init_high\": 0.5}' "
-                        "(the double integrator's starts U[-0.5, 0.5]^2) or "
-                        "'{\"init_errors\": [0, 0, 0, 0]}' (the vehicles start on the reference)")
-    p.add_argument("--score-all-steps", action="store_true",
-                   help="score the fluctuation over every step, not the setup's window (the "
-                        "paper scored the first 500 steps of cartpole and reacher)")
-    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
-                   help="import MODULE first (one that registers the run's custom actor or "
-                        "method); may be repeated")
+    p.add_argument("run_dir", help="a run directory written by agents.train, or zoo:NAME (an "
+                                   "entry of the model zoo: python -m agents.zoo list)")
+    add_protocol_flags(p, zoo_note=True)
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write results here")
     p.add_argument("--record-video", type=Path, default=None, metavar="DIR",
                    help="write a video of every episode to DIR (rgb_array rendering, "
@@ -80,19 +47,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point (``smoothgym-evaluate``)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    if args.seed < 0:
+    if args.seed is not None and args.seed < 0:
         parser.error(f"--seed must be >= 0, got {args.seed}")
     try:
         if args.json is not None:
             check_output_file(args.json, "--json")
-        protocol = EvalProtocol(episodes=args.episodes,
-                                obs_noise=tuple(args.obs_noise or [TRAIN_NOISE]),
-                                seed=args.seed, env_kwargs=args.env_kwargs,
-                                score_all_steps=args.score_all_steps,
-                                imports=tuple(args.imports))
-        evaluation = evaluate_run(args.run_dir, protocol, record_video=args.record_video)
+        run_dir, entry = resolve_run(args.run_dir)
+        protocol = protocol_from_args(args, None if entry is None else entry.protocol)
+        evaluation = evaluate_run(run_dir, protocol, record_video=args.record_video)
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     print(format_table(evaluation.rows, evaluation.title))

@@ -5,6 +5,7 @@ it executes, in the env's units; the smoothing methods' wrappers inside, their s
 input and an output) with :func:`agents.runs.export.export_run`, which documents the files;
 then loads the file back and compares it with the controller ``agents.evaluate`` runs along
 ``--check`` steps of evaluation episodes (a difference above the tolerance is an error, exit 1).
+``zoo:NAME`` exports an entry of the model zoo (:mod:`agents.runs.zoo`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from agents.runs.export import (
     check_export_args,
     export_run,
 )
+from agents.runs.zoo import resolve_run
 
 __all__ = ["build_parser", "main"]
 
@@ -30,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m agents.export",
         description="Export a trained run's policy as a standalone model that maps an "
                     "observation batch to actions in the env's units.")
-    p.add_argument("run_dir", type=Path, help="a run directory written by agents.train")
+    p.add_argument("run_dir", help="a run directory written by agents.train, or zoo:NAME (an "
+                                   "entry of the model zoo: python -m agents.zoo list)")
     p.add_argument("--format", required=True, choices=FORMATS,
                    help="torch: a torch.export program (torch.export.load); onnx: an ONNX "
                         "model for onnxruntime (needs the 'onnx' extra)")
@@ -50,8 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        check_export_args(args.run_dir, args.out, args.format, args.check)
-        result = export_run(args.run_dir, args.out, args.format, check=args.check,
+        run_dir, _ = resolve_run(args.run_dir)
+        check_export_args(run_dir, args.out, args.format, args.check)
+        result = export_run(run_dir, args.out, args.format, check=args.check,
                             imports=tuple(args.imports))
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")

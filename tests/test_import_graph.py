@@ -305,7 +305,7 @@ AGENTS_LAYERS = ("agents.utils", "agents.networks", "agents.methods", "agents.al
                  "agents.runs", "agents.sweep", "agents.analysis")
 #: The command lines: nothing in the package imports them (they are its top).
 AGENTS_COMMANDS = ("agents.train", "agents.evaluate", "agents.export", "agents.report",
-                   "agents.plot", "agents.__main__")
+                   "agents.plot", "agents.zoo", "agents.__main__")
 
 
 def _room(module: str) -> str | None:

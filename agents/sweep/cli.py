@@ -18,11 +18,12 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.runs.files import inside
+from agents.runs.files import check_output_dir, inside
 from agents.runs.options import command_line
 from agents.sweep.driver import plan, run_sweep
 from agents.sweep.spec import Point, SpecError, Sweep, load_spec, point_options
 from agents.sweep.state import ERROR_FILE, read_status
+from agents.sweep.zoo import write_zoo
 
 __all__ = ["build_parser", "format_plan", "main"]
 
@@ -48,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Ray: GPUs per point (spec [resources] gpus, else 0)")
     p.add_argument("--retry-failed", action="store_true", help="rerun failed points too")
     p.add_argument("--dry-run", action="store_true", help="print the grid, run nothing")
+    p.add_argument("--zoo", type=Path, default=None, metavar="DIR",
+                   help="write every finished point into the model-zoo directory DIR (its "
+                        "policy, config and evaluation: python -m agents.zoo list --zoo DIR)")
     p.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar")
     return p
@@ -94,6 +98,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             except ImportError:
                 raise SpecError("--backend ray needs Ray: pip install 'smoothgym[ray]'") \
                     from None
+        if args.zoo is not None:
+            try:
+                check_output_dir(args.zoo, "--zoo")
+            except ValueError as exc:
+                raise SpecError(str(exc)) from None
         if args.dry_run:
             print(format_plan(sweep, sweep_dir, plan(sweep, sweep_dir,
                                                      retry_failed=args.retry_failed)))
@@ -114,6 +123,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in outcome.not_retried:
         error = read_status(sweep_dir / name).get("error")
         print(f"  failed earlier (not retried; --retry-failed reruns it): {name}: {error}")
+    if args.zoo is not None:
+        entries = write_zoo(sweep, sweep_dir, args.zoo)
+        print(f"{len(entries)} finished point(s) in the zoo {args.zoo}: python -m agents.zoo "
+              f"list --zoo {args.zoo}")
     if outcome.interrupted:
         print(f"  interrupted: rerun the same command to resume {len(outcome.interrupted)} "
               f"point(s)")
