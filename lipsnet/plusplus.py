@@ -67,7 +67,7 @@ class LipsNetPlusPlus(nn.Module):
     Input: ``(B, H * D)`` (a flattened window, oldest first) or ``(B, H, D)``; output
     ``(B, act_dim)``.
 
-    Example:
+    Examples:
         >>> import torch
         >>> from lipsnet import LipsNetPlusPlus
         >>> net = LipsNetPlusPlus(obs_dim=2, act_dim=1, history=4)

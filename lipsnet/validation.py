@@ -14,7 +14,7 @@ before any work is done. A value of the wrong *type* raises :class:`ArgumentType
   entry is a positive int (empty is allowed: no hidden layer); returns a tuple;
 * ``one_of``: ValueError unless the value is one of the allowed choices.
 
-Example:
+Examples:
     >>> from lipsnet import validation
     >>> validation.positive_int(3, "in_features"), validation.sizes([64, 64], "hidden_sizes")
     (3, (64, 64))

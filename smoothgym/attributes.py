@@ -13,7 +13,7 @@ libraries' envs (DMControl through Shimmy, Gymnasium's Humanoid) carry the paper
 :class:`smoothgym.setups.PaperSetup` wrapper, so nothing is set on those libraries' envs.
 :func:`env_attr` finds either, the way Gymnasium's ``env.get_wrapper_attr`` does.
 
-Example:
+Examples:
     >>> import gymnasium as gym
     >>> import smoothgym
     >>> from smoothgym.attributes import env_attr

@@ -19,7 +19,7 @@ It never returns NaN. An empty sequence (``T = 0``) is an error; an empty batch
 
 See ``docs/metrics.md`` for the formulas, the variants chosen and a worked example.
 
-Example:
+Examples:
     >>> from smoothgym import metrics
     >>> metrics.fluctuation_ratio([1.0, 0.5, 0.5, -1.0])  # (0.5 + 0 + 1.5) / 3
     0.6666666666666666

@@ -47,7 +47,7 @@ class NoiseSpec:
     for ``"paper"`` before it is resolved), and :meth:`per_dimension` the sigma of every
     observation dimension.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import smoothgym
         >>> from smoothgym.noise import NoiseSpec

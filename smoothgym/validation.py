@@ -6,7 +6,7 @@ before any state is touched. A value of the wrong *type* raises :class:`Argument
 which is both a ``TypeError`` and a ``ValueError``: ``except ValueError`` catches every bad
 argument, and code that expects Python's ``TypeError`` for a wrong type still gets one.
 
-Example:
+Examples:
     >>> from smoothgym import validation
     >>> validation.positive_int(3, "num_envs")
     3

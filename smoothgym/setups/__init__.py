@@ -57,7 +57,7 @@ def scoring_window(env_id: str) -> int | None:
     the env; a made env carries the same number as its ``scoring_window`` (on its
     :class:`PaperSetup` wrapper), which RecordActionFluctuation's ``window="auto"`` applies.
 
-    Example:
+    Examples:
         >>> from smoothgym.setups import scoring_window
         >>> scoring_window("SmoothGym/CartpoleSwingup-v0"), scoring_window("Pendulum-v1")
         (500, None)

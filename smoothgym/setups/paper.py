@@ -32,7 +32,7 @@ class PaperSetup(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordConstruc
     raise ValueError before the env below sees the action (physics engines accept NaN
     silently or fail after corrupting their state). Valid actions are passed on unchanged.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> from smoothgym.setups import PaperSetup

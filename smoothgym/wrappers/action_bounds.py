@@ -47,7 +47,7 @@ class ActionBounds(gym.Wrapper[ObsType, np.ndarray, ObsType, np.ndarray], Record
     ``info["action_saturated"]`` (bool, this step) and ``info["saturated_steps"]`` (int, this
     episode so far) report saturation. The action space is ``Box(-1, 1, shape, dtype)``.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> import smoothgym

@@ -73,7 +73,7 @@ class LowPassFilterAction(
     An action of the wrong shape, complex or not finite raises ValueError before the env steps,
     and the filter state only advances on a step that happened.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> import smoothgym

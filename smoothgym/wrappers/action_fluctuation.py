@@ -55,7 +55,7 @@ class RecordActionFluctuation(
     unchanged) they are mapped through it at the episode's end (clipped or squashed, rescaled:
     what the env received); ``units="agent"`` scores them as this wrapper receives them.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> import smoothgym

@@ -43,7 +43,7 @@ class ActionRatePenalty(
     Note that the penalty makes the reward depend on the previous action, which the observation
     does not contain: the task is no longer Markov in the observation (the paper's caveat).
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> import smoothgym

@@ -31,7 +31,7 @@ class ObservationNoise(gym.Wrapper[ObsType, ActType, ObsType, ActType], RecordCo
     ``np_random`` (seeded from the same ``s``; for Shimmy's envs a legacy RandomState).
     ``reset()`` without a seed continues the stream.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> import smoothgym

@@ -34,7 +34,7 @@ class LowPassFilterAction(VectorWrapper, RecordConstructorArgs):
     complex or not finite raise ValueError before the env steps; the filter states only advance
     on a step that happened.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> from smoothgym.wrappers.vector import LowPassFilterAction

@@ -32,7 +32,7 @@ class ActionRatePenalty(VectorWrapper, RecordConstructorArgs):
     mask ``info["_action_penalty"]`` (False on NEXT_STEP reset steps). Actions of the wrong
     shape, complex or not finite raise ValueError before the env steps.
 
-    Example:
+    Examples:
         >>> import gymnasium as gym
         >>> import numpy as np
         >>> from smoothgym.wrappers.vector import ActionRatePenalty
