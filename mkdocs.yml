@@ -83,6 +83,7 @@ nav:
       - Exporting a policy: export.md
       - Model zoo: zoo.md
       - Sweeps and reports: sweeps.md
+      - Populations: populations.md
       - Reliability: reliability.md
       - Stable-Baselines3: sb3.md
   - Results:
