@@ -48,11 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def format_entries(rows: Sequence[dict]) -> str:
-    """The ``list`` table: one line per entry."""
-    head = ("name", "env", "algo", "actor", "methods", "page", "noise", "return", "fluct.",
-            "size")
+    """The ``list`` table: one line per entry (the actor column is the network trained; the
+    numbers are the mean return and fluctuation at the level the page quotes)."""
+    head = ("name", "env", "algo", "actor", "methods", "seed", "page", "noise", "return",
+            "fluct.", "size")
     lines = [[r["name"], r["env"].split("/")[-1], r["algo"], r["network"],
-              ",".join(r["methods"]) or "-", r["page"] or "-", r["noise"],
+              ",".join(r["methods"]) or "-", r["seed"], r["page"] or "-", r["noise"],
               f"{r['return']:.4g}", f"{r['fluctuation']:.4g}", f"{r['bytes'] / 1024:.0f} KiB"]
              for r in rows]
     widths = [max(len(str(x)) for x in col) for col in zip(head, *lines, strict=False)]

@@ -51,6 +51,9 @@ ENTRY_FORMAT = "smoothgym-zoo-entry"
 ENTRY_VERSION = 1
 #: The files of an entry that zoo.json's checksums cover.
 ENTRY_FILES = (POLICY_NAME, CONFIG_NAME)
+#: The keys every zoo.json has.
+ENTRY_KEYS = ("env", "algo", "actor", "network", "methods", "seed", "total_steps", "protocol",
+              "results", "files")
 #: :func:`check_entry`'s tolerance: the same numbers up to float rounding (relative).
 CHECK_RTOL = 1e-6
 
@@ -118,6 +121,14 @@ def _read_entry(path: Path) -> ZooEntry:
     if meta.get("format") != ENTRY_FORMAT or meta.get("version") != ENTRY_VERSION:
         raise ValueError(f"{path / ENTRY_FILE} is not a {ENTRY_FORMAT} file of version "
                          f"{ENTRY_VERSION}")
+    missing = [k for k in ENTRY_KEYS if k not in meta]
+    if missing:
+        raise ValueError(f"{path / ENTRY_FILE} lacks {missing}")
+    results = meta["results"]
+    if not isinstance(results, Mapping) or not results or \
+            meta.get("headline") not in (None, *results):
+        raise ValueError(f"{path / ENTRY_FILE}: its results must be a non-empty table of noise "
+                         f"levels holding its headline level {meta.get('headline')!r}")
     files = meta.get("files")
     if not isinstance(files, Mapping) or set(files) != set(ENTRY_FILES):
         raise ValueError(f"{path / ENTRY_FILE} must record the checksums of {ENTRY_FILES}")
