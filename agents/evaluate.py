@@ -60,6 +60,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     print(format_table(evaluation.rows, evaluation.title))
+    if entry is not None:
+        label, recorded = entry.headline
+        print(f"zoo entry {entry.name} records at noise {label}: return "
+              f"{recorded.return_mean:.4g}, fluctuation {recorded.fluctuation_mean:.4g} "
+              f"({entry.meta.get('page') or 'no page'})")
     note = constant_action_note([r for _, r in evaluation.rows])
     if note:
         print(note)

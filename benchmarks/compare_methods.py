@@ -84,7 +84,9 @@ def train_and_evaluate(args: argparse.Namespace, spec: str, seed: int) -> dict[s
     subprocess.run([sys.executable, "-m", "agents.evaluate", str(out), "--obs-noise", *LEVELS,
                     "--episodes", str(args.episodes), "--json", str(result)],
                    cwd=REPO, check=True, stdout=subprocess.DEVNULL)
-    return {"method": spec, "seed": seed, **json.loads(result.read_text())}
+    # the evaluation payload has its own "seed" (the evaluation seed): the training seed is
+    # train_seed
+    return {**json.loads(result.read_text()), "method": spec, "train_seed": seed}
 
 
 def spread(values: list[float]) -> tuple[float, float]:

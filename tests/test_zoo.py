@@ -66,6 +66,7 @@ def test_evaluate_zoo_name_uses_the_entrys_protocol_unless_a_flag_replaces_it(
     entry = zoo.get_entry("tiny")
     out = tmp_path / "eval.json"
     assert evaluate_main(["zoo:tiny", "--json", str(out)]) == 0
+    assert "zoo entry tiny records at noise 0.1" in capsys.readouterr().out
     payload = json.loads(out.read_text())
     assert (payload["episodes"], payload["seed"], payload["env_kwargs"]) == \
         (2, 7, {"init_low": -0.5, "init_high": 0.5})
@@ -93,6 +94,15 @@ def test_a_damaged_or_replaced_file_is_refused(own_zoo: Path, name: str):
     data[len(data) // 2] ^= 1
     path.write_bytes(bytes(data))
     with pytest.raises(ValueError, match=f"tiny: {name} does not match its checksum"):
+        zoo.get_entry("tiny")
+
+
+def test_a_zoo_json_without_its_records_is_refused(own_zoo: Path):
+    path = own_zoo / "tiny" / "zoo.json"
+    meta = json.loads(path.read_text())
+    del meta["results"]
+    path.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"lacks \['results'\]"):
         zoo.get_entry("tiny")
 
 
@@ -135,3 +145,52 @@ def test_a_sweep_writes_its_finished_points_into_a_zoo(tmp_path: Path):
     assert entry.meta["results"] == json.loads((point / "sweep_eval.json").read_text())["results"]
     assert entry.protocol == EvalProtocol(episodes=2, obs_noise=(0.1,))
     assert zoo.check_entry(entry).matches
+
+
+def test_every_file_of_the_shipped_zoo_is_package_data():
+    """pyproject's package-data pattern for the zoo covers every file of every entry (the
+    wheel ships what the package data lists, nothing else)."""
+    from agents.utils import tomllib
+
+    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    patterns = pyproject["tool"]["setuptools"]["package-data"]["agents"]
+    package = zoo.ZOO_DIR.parent
+    files = {p for p in zoo.ZOO_DIR.rglob("*") if p.is_file()}
+    shipped = {p for pattern in patterns for p in package.glob(pattern) if p.is_file()}
+    assert files and files <= shipped
+
+
+# -- the shipped zoo: the seed-0 runs of docs/methods.md's table ----------------------------------
+
+METHODS_PAGE = Path(__file__).parents[1] / "docs" / "results" / "methods_double_integrator.json"
+
+
+def _page_seed0_runs() -> dict[str, dict]:
+    """config hash -> the page's raw record of each method's seed-0 run."""
+    page = json.loads(METHODS_PAGE.read_text())
+    return {r["config_hash"]: r for r in page["runs"] if r["train_seed"] == 0}
+
+
+def test_the_shipped_entries_are_the_seed_0_runs_of_their_page():
+    """One entry per method of the page's table, each recording the page's own numbers of the
+    same run (its config hash), every episode of both noise levels."""
+    runs = _page_seed0_runs()
+    entries = {e.meta["config_hash"]: e for e in zoo.list_entries()}  # checksums checked
+    assert set(entries) == set(runs)
+    for config_hash, entry in entries.items():
+        assert entry.meta["page"] == "docs/methods.md#results-on-the-double-integrator"
+        assert entry.meta["results"] == runs[config_hash]["results"], entry.name
+        assert entry.protocol == EvalProtocol(episodes=10, obs_noise=(0, 0.2))
+
+
+def test_a_shipped_entry_evaluates_to_its_pages_number():
+    """The LipsNet-L entry evaluated now gives the page's seed-0 numbers (float rounding
+    aside: the same machine gives them bit for bit)."""
+    entry = zoo.get_entry("di-td3-15k-lipsnet-l-s0")
+    page = _page_seed0_runs()[entry.meta["config_hash"]]["results"]
+    now = dict(evaluate_run(entry.path, entry.protocol).rows)
+    assert set(now) == set(page) == {"0", "0.2"}
+    for label, result in now.items():
+        assert result.returns == pytest.approx(page[label]["returns"], rel=zoo.CHECK_RTOL)
+        assert result.fluctuations == pytest.approx(page[label]["fluctuations"],
+                                                    rel=zoo.CHECK_RTOL)
