@@ -194,3 +194,10 @@ def test_a_shipped_entry_evaluates_to_its_pages_number():
         assert result.returns == pytest.approx(page[label]["returns"], rel=zoo.CHECK_RTOL)
         assert result.fluctuations == pytest.approx(page[label]["fluctuations"],
                                                     rel=zoo.CHECK_RTOL)
+
+
+def test_the_zoo_page_lists_the_shipped_entries():
+    page = (Path(__file__).parents[1] / "docs" / "zoo.md").read_text()
+    table = page[page.index("<!-- zoo:start -->"):page.index("<!-- zoo:end -->")]
+    listed = {line.split("`")[1] for line in table.splitlines() if line.startswith("| `")}
+    assert listed == {e.name for e in zoo.list_entries()}
