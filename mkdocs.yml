@@ -78,6 +78,7 @@ nav:
   - Agents:
       - Python API: python-api.md
       - Reference TD3: td3.md
+      - SAC and PPO: sac-ppo.md
       - Smoothing methods: methods.md
       - Model-based agents: model_based.md
       - Exporting a policy: export.md
@@ -91,6 +92,8 @@ nav:
       - Actor comparison: results-actors.md
       - Paper section 4.1: results-paper-4.1.md
       - Paper section 4.2: results-paper-4.2.md
+      - Paper section 4.3: results-paper-4.3.md
+      - SAC and PPO: results-sac-ppo.md
   - Benchmarks: benchmarks.md
   - API reference:
       - smoothgym: api/smoothgym.md

@@ -190,6 +190,18 @@ def method_records(methods: Iterable[SmoothingMethod | MethodSpec]) -> list[dict
             for m in methods]
 
 
+def check_algorithm(methods: Iterable[Any], algo: str) -> None:
+    """ValueError naming the first method (an object, class or spec with a ``name``) that does
+    not declare ``algo`` in its ``algorithms``, and the algorithms it does support."""
+    for method in methods:
+        cls = method if isinstance(method, type) else (
+            type(method) if isinstance(method, SmoothingMethod) else method_class(method.name))
+        if algo not in cls.algorithms:
+            supported = ", ".join(sorted(cls.algorithms)) or "none"
+            raise ValueError(f"--method {cls.name} is not supported by --algo {algo} (method "
+                             f"{cls.name!r} supports: {supported})")
+
+
 def trained_network(actor: str, methods: Iterable[Any], *, strict: bool = True) -> str:
     """The actor network a run trains: ``actor``, or the ``network`` of the method that builds
     its own (LipsNet++, the actor methods).
