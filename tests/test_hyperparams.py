@@ -24,7 +24,7 @@ QUIET = ["--total-steps", "1", "--eval-episodes", "0", "--no-progress", "--no-te
 
 
 def test_the_shipped_files_are_the_algorithms_and_every_table_is_valid() -> None:
-    assert shipped_names() == ["infadp", "spil", "td3"]
+    assert shipped_names() == ["infadp", "ppo", "sac", "spil", "td3"]
     for algo in shipped_names():
         label, tables = read_tables(None, algo)
         assert label == f"agents/hyperparams/{algo}.toml" and tables
@@ -140,7 +140,7 @@ def test_a_bad_table_is_an_error_naming_the_file_and_the_table(tmp_path: Path, t
 
 
 def test_bad_hyperparams_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(ValueError, match="no such file.*shipped: infadp, spil, td3"):
+    with pytest.raises(ValueError, match="no such file.*shipped: infadp, ppo, sac, spil, td3"):
         make_run_config({"env": DI, "hyperparams": "td4"})
     with pytest.raises(SystemExit) as info:
         train_main(["--list-hyperparams", "--env", "Pendulum-v1"])

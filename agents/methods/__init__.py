@@ -20,13 +20,17 @@ from agents.methods import (  # noqa: F401  (the built-in methods register thems
     actors,
     caps,
     grad_caps,
+    jerk,
+    jerk_penalty,
     l2c2,
+    lcp,
     lipsnet_pp,
 )
 from agents.methods.base import SmoothingMethod, UpdateContext
 from agents.methods.registry import (
     MethodSpec,
     build_methods,
+    check_algorithm,
     make_method,
     make_methods,
     method_class,
@@ -43,6 +47,7 @@ __all__ = [
     "SmoothingMethod",
     "UpdateContext",
     "build_methods",
+    "check_algorithm",
     "make_method",
     "make_methods",
     "method_class",

@@ -36,6 +36,7 @@ from torch import nn
 from agents.algorithms.envs import apply_methods, describe_scoring, make_env
 from agents.methods.registry import build_methods, parse_methods, trained_network
 from agents.networks.actors import build_actor
+from agents.networks.normalizer import NormalizedActor, ObservationNormalizer
 from agents.runs.checkpoint import POLICY_FORMAT, POLICY_NAME, load_file
 from agents.runs.config import DEFAULT_EVAL_SEED
 from agents.runs.provenance import PolicySource, policy_source
@@ -283,7 +284,9 @@ def load_policy(
     Safe on a received run: the file is loaded weights-only (no code in it runs, see
     :mod:`agents.runs.checkpoint`). ValueError when ``policy.pt`` belongs to another run than
     the directory's ``config.json`` (their :func:`~agents.runs.config.config_hash` differ).
-    ``policy.source`` records the step the policy comes from (:class:`PolicySource`).
+    ``policy.source`` records the step the policy comes from (:class:`PolicySource`). A
+    policy saved with observation statistics (PPO) is the actor after its
+    :class:`~agents.networks.normalizer.ObservationNormalizer`.
     """
     import_modules(imports)
     run_dir = Path(run_dir)
@@ -312,6 +315,10 @@ def load_policy(
     source = policy_source(run_dir, run, data)
     try:
         actor.load_state_dict(data["actor"])
+        if "obs_normalizer" in data:  # PPO: the observation statistics are the policy's
+            normalizer = ObservationNormalizer(obs_dim)
+            normalizer.load_state_dict(data["obs_normalizer"])
+            actor = NormalizedActor(normalizer, actor)
     except (RuntimeError, KeyError) as exc:
         raise ValueError(f"{path} does not match its run config ({exc})") from None
     return ActorPolicy(actor, np.asarray(data["action_low"]), np.asarray(data["action_high"]),

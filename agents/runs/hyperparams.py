@@ -1,10 +1,11 @@
 """Per-env hyperparameter files: ``agents/hyperparams/<algo>.toml``, one table per env id.
 
-The shipped files (``td3.toml``, ``infadp.toml``, ``spil.toml``, package data) are the source
-of the env presets: what a run on that env uses unless its flags, its ``--config`` file or a
-sweep's ``[train]`` table say otherwise (:func:`agents.runs.options.resolve_run`).
-:mod:`agents.runs.presets` is a view of them. A table holds run options under their keys
-(:mod:`agents.runs.options`: the flags without ``--``), only the values that differ from the
+The shipped files (``td3.toml``, ``sac.toml``, ``ppo.toml``, ``infadp.toml``, ``spil.toml``,
+package data) are the source of the env presets: what a run on that env uses unless its flags,
+its ``--config`` file or a sweep's ``[train]`` table say otherwise
+(:func:`agents.runs.options.resolve_run`). :mod:`agents.runs.presets` is a view of them. A
+table holds run options under their keys (:mod:`agents.runs.options`: the flags without
+``--``), only the values that differ from the
 algorithm's defaults (the paper's tables 13, 9 and 10: ``TD3Config``, ``INFADPConfig``,
 ``SPILConfig``), and three reserved keys:
 
@@ -13,9 +14,9 @@ algorithm's defaults (the paper's tables 13, 9 and 10: ``TD3Config``, ``INFADPCo
 - ``same_as``: the id of another table of the file that this env uses (``dm_control/*`` ids).
 
 ``--hyperparams FILE`` (``"hyperparams"`` in a table of options) uses another file of that
-layout, a shipped one by name (``td3``, ``infadp``, ``spil``), or ``none`` for no table.
-This module reads the files; :func:`agents.runs.options.env_hyperparams` checks a table's
-values as every other run option is checked.
+layout, a shipped one by name (``td3``, ``sac``, ``ppo``, ``infadp``, ``spil``), or ``none``
+for no table. This module reads the files; :func:`agents.runs.options.env_hyperparams`
+checks a table's values as every other run option is checked.
 
     >>> label, tables = read_tables(None, "td3")
     >>> label, tables["SmoothGym/DoubleIntegrator-v0"]["actors"]["lipsnet-l"]

@@ -36,10 +36,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.algorithms import ALGORITHMS
-from agents.algorithms.envs import describe_scoring, make_env
+from agents.algorithms.envs import describe_scoring
 from agents.algorithms.off_policy import Diverged
-from agents.methods.registry import build_methods
+from agents.runs.agent import check_run_env_kwargs, make_agent, training_path
 from agents.runs.checkpoint import (
     CHECKPOINT_NAME,
     CONFIG_NAME,
@@ -65,7 +64,6 @@ from agents.runs.config import (
 )
 from agents.runs.evaluate import (
     EvalResult,
-    check_env_kwargs,
     evaluate_policy,
     load_policy,
     noise_label,
@@ -129,47 +127,6 @@ def has_checkpoint(run_dir: Path) -> bool:
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.-]+", "-", text).strip("-")
-
-
-def training_path(actor: torch.nn.Module) -> str:
-    """The path LipsNet trains through in ``actor``: ``"cpp"`` or ``"autograd"`` (see lipsnet).
-
-    Runs are bit-identical within one path, not across the two: config.json records it and a
-    resume warns when it changes.
-    """
-    import lipsnet
-
-    return str(lipsnet.training_path(actor))
-
-
-def check_run_env_kwargs(run: RunConfig) -> None:
-    """ValueError naming the flag unless the run's env takes its training and evaluation kwargs."""
-    check_env_kwargs(run.env, run.env_kwargs, "--env-kwargs")
-    if run.eval_env_kwargs is not None:
-        check_env_kwargs(run.env, run.eval_env_kwargs, "--eval-env-kwargs")
-
-
-def check_buildable(run: RunConfig) -> None:
-    """ValueError naming the problem unless the run's agent can be built: what
-    :func:`make_agent` checks (the env and eval env kwargs, the training env with its noise,
-    the device, the env's model for a model-based algorithm, the actor with its options and
-    methods), on an agent with a one-entry replay buffer, so that every point of a sweep can be
-    checked before the first one trains."""
-    import dataclasses
-
-    check_run_env_kwargs(run)
-    cfg = dataclasses.replace(run.algo_config, buffer_size=1, learning_starts=0)
-    agent = make_agent(dataclasses.replace(run, algo_config=cfg))
-    agent.env.close()
-
-
-def make_agent(run: RunConfig) -> Any:
-    """The run's agent on a fresh training env (its methods built from their specs)."""
-    agent_cls, _ = ALGORITHMS[run.algo].classes()
-    env = make_env(run.env, run.obs_noise, score_all_steps=run.score_all_steps,
-                   make_kwargs=run.env_kwargs)
-    return agent_cls(env, run.actor, run.actor_options, run.algo_config, seed=int(run.seed),
-                     methods=build_methods(run.methods), device=run.device)
 
 
 def _create_run_dir(run_dir: Path, run: RunConfig) -> None:
@@ -340,10 +297,12 @@ class Run:
 
     def _policy_record(self) -> dict[str, Any]:
         a = self.agent
+        extra = a.policy_record() if hasattr(a, "policy_record") else {}  # PPO: obs statistics
         return {"actor": a.actor.state_dict(), "dims": (a.obs_dim, a.act_dim),
                 "action_low": np.asarray(a.action_space.low).tolist(),
                 "action_high": np.asarray(a.action_space.high).tolist(), "step": a.global_step,
-                "total_steps": int(self.run.total_steps), "config_hash": config_hash(self.run)}
+                "total_steps": int(self.run.total_steps), "config_hash": config_hash(self.run),
+                **extra}
 
     def periodic_evaluation(self, logger: RunLogger) -> None:
         """Evaluate the current actor deterministically; keep it in OUT/best/ if it is best.
