@@ -284,9 +284,8 @@ def load_policy(
     Safe on a received run: the file is loaded weights-only (no code in it runs, see
     :mod:`agents.runs.checkpoint`). ValueError when ``policy.pt`` belongs to another run than
     the directory's ``config.json`` (their :func:`~agents.runs.config.config_hash` differ).
-    ``policy.source`` records the step the policy comes from (:class:`PolicySource`). A
-    policy saved with observation statistics (PPO) is the actor after its
-    :class:`~agents.networks.normalizer.ObservationNormalizer`.
+    ``policy.source`` records the step the policy comes from (:class:`PolicySource`). With saved
+    observation statistics (PPO) the policy is the actor after its ``ObservationNormalizer``.
     """
     import_modules(imports)
     run_dir = Path(run_dir)
@@ -316,9 +315,8 @@ def load_policy(
     try:
         actor.load_state_dict(data["actor"])
         if "obs_normalizer" in data:  # PPO: the observation statistics are the policy's
-            normalizer = ObservationNormalizer(obs_dim)
-            normalizer.load_state_dict(data["obs_normalizer"])
-            actor = NormalizedActor(normalizer, actor)
+            actor = NormalizedActor(ObservationNormalizer.from_state(data["obs_normalizer"]),
+                                    actor)
     except (RuntimeError, KeyError) as exc:
         raise ValueError(f"{path} does not match its run config ({exc})") from None
     return ActorPolicy(actor, np.asarray(data["action_low"]), np.asarray(data["action_high"]),

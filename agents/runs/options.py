@@ -209,8 +209,7 @@ def _algo_options() -> list[Option]:
     out, helps = [], {**config_help(), **ALGO_HELP}
     for name, per_algo in config_fields().items():
         default = next(iter(per_algo.values()))
-        # a field whose default is None (SAC's target_entropy, PPO's target_kl) takes a number
-        kind = "bool" if isinstance(default, bool) else _KINDS.get(type(default), "float")
+        kind = "bool" if isinstance(default, bool) else _KINDS.get(type(default), "float")  # None
         shown = {(" ".join(map(str, v)) if isinstance(v, tuple) else str(v)) for v in
                  per_algo.values()}
         defaults = (f"default: {shown.pop()}" if len(shown) == 1 else "defaults: " + ", ".join(
