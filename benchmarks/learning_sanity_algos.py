@@ -1,7 +1,9 @@
 """Learning sanity of SAC and PPO: the LQR optimum on the double integrator, Pendulum-v1's bar.
 
     python benchmarks/learning_sanity_algos.py --algo sac --env SmoothGym/DoubleIntegrator-v0 \\
-        --steps 60000 --set buffer_size=20000 random_steps=1000 learning_starts=1000
+        --steps 100000 --set buffer_size=20000 random_steps=1000 learning_starts=1000
+    python benchmarks/learning_sanity_algos.py --algo ppo --steps 300000 \\
+        --set num_envs=8 num_steps=256 log_std_init=-2.0
     python benchmarks/learning_sanity_algos.py --algo ppo --env Pendulum-v1 --steps 200000 \\
         --set num_envs=4 num_steps=1024 gamma=0.9 actor_lr=1e-3 --bar -400
 
