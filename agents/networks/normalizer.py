@@ -37,6 +37,13 @@ class ObservationNormalizer(nn.Module):
         self.register_buffer("var", torch.ones(obs_dim, dtype=torch.float64))
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
 
+    @classmethod
+    def from_state(cls, state: dict[str, torch.Tensor]) -> ObservationNormalizer:
+        """The normaliser a :meth:`state_dict` describes (its size from the saved mean)."""
+        norm = cls(int(state["mean"].shape[0]))
+        norm.load_state_dict(state)
+        return norm
+
     @torch.no_grad()
     def update(self, obs: torch.Tensor) -> None:
         """Merge the batch ``obs`` ``(B, obs_dim)`` into the running statistics."""
