@@ -17,8 +17,8 @@ algorithm, an actor that cannot be batched, a point that only needs its evaluati
     >>> [[p.name.split("__")[1:3] for p in g]
     ...  for g in population_groups([(p, "new") for p in sweep.points], 2)]
     ... # doctest: +NORMALIZE_WHITESPACE
-    [[['mlp', 's0'], ['mlp', 's1']], [['mlp', 's2']],
-     [['lipsnet-l', 's0'], ['lipsnet-l', 's1']], [['lipsnet-l', 's2']]]
+    [[['mlp', 's0'], ['mlp', 's1']], [['lipsnet-l', 's0'], ['lipsnet-l', 's1']],
+     [['mlp', 's2']], [['lipsnet-l', 's2']]]
 """
 
 from __future__ import annotations
