@@ -27,17 +27,21 @@ def jsonable(value: Any) -> Any:
 
 
 def polyak_update(targets: Sequence[torch.Tensor], sources: Sequence[torch.Tensor],
-                  tau: float) -> None:
+                  tau: float, buffers: tuple[Sequence[torch.Tensor],
+                                             Sequence[torch.Tensor]] = ((), ())) -> None:
     """Soft target update ``target <- (1 - tau) target + tau source``, in place, without
-    gradient (TD3's and DDPG's target networks).
+    gradient (TD3's and DDPG's target networks); ``buffers``, a pair (target buffers, source
+    buffers) such as spectral norm's power-iteration vectors, are copied as they are.
 
         >>> t, s = [torch.zeros(2)], [torch.ones(2)]
-        >>> polyak_update(t, s, 0.25); t[0]
+        >>> polyak_update(t, s, 0.25, buffers=([torch.zeros(1)], [torch.ones(1)])); t[0]
         tensor([0.2500, 0.2500])
     """
     with torch.no_grad():
         for target, source in zip(targets, sources, strict=True):
             target.lerp_(source, tau)
+        for target, source in zip(*buffers, strict=True):
+            target.copy_(source)
 
 
 if sys.version_info >= (3, 11):

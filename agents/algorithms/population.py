@@ -431,11 +431,8 @@ class TD3Population:
                 finally:
                     for p in critic_params:
                         p.requires_grad_(True)
-                polyak_update(self._target, self._online, cfg.tau)
-                with torch.no_grad():  # buffers (spectral norm's power-iteration vectors)
-                    for target, online in zip(self._target_buffers, self._online_buffers,
-                                              strict=True):
-                        target.copy_(online)
+                polyak_update(self._target, self._online, cfg.tau,
+                              buffers=(self._target_buffers, self._online_buffers))
                 for j, m in enumerate(self.members):
                     m.last_losses["actor"] = actor_loss[j].detach()
                     m._last_obs_batch = batch.obs[j]

@@ -225,11 +225,8 @@ class TD3(ActorCriticAgent):
                         p.requires_grad_(True)
 
                 # targets: theta' <- (1 - tau) theta' + tau theta
-                polyak_update(self._target, self._online, cfg.tau)
-                with torch.no_grad():  # buffers (spectral norm's power-iteration vectors)
-                    for target, online in zip(self._target_buffers, self._online_buffers,
-                                              strict=True):
-                        target.copy_(online)
+                polyak_update(self._target, self._online, cfg.tau,
+                              buffers=(self._target_buffers, self._online_buffers))
                 self.last_losses["actor"] = actor_loss.detach()
                 self._last_obs_batch = batch.obs
         self.last_losses["critic"] = critic_loss.detach()

@@ -277,8 +277,9 @@ def _build() -> None:
         return lambda obs, actions: th.stack(critic(obs, actions))
 
 
-    class SmoothTD3(_Smoothing, TD3):
-        """SB3's TD3 with the ``smoothing`` loss terms (module doc); other arguments are TD3's."""
+    class _OffPolicySmoothing(_Smoothing):
+        """What SmoothTD3 and SmoothSAC share: the recording replay buffer, the hooks on the
+        actor's and critic's optimizers, the twin Q heads and the recorded minibatch."""
 
         def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
                      **kwargs: Any) -> None:
@@ -289,9 +290,6 @@ def _build() -> None:
         def _setup_model(self) -> None:
             super()._setup_model()
             self._install_hooks(self.actor.optimizer, self.critic.optimizer)
-
-        def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
-            return self.actor(obs)
 
         def _critic_values(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
             return _q_heads(self.critic)(obs, actions)
@@ -302,24 +300,18 @@ def _build() -> None:
                                               last.actions)
 
 
-    class SmoothSAC(_Smoothing, SAC):
+    class SmoothTD3(_OffPolicySmoothing, TD3):
+        """SB3's TD3 with the ``smoothing`` loss terms (module doc); other arguments are TD3's."""
+
+        def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
+            return self.actor(obs)
+
+
+    class SmoothSAC(_OffPolicySmoothing, SAC):
         """SB3's SAC with the ``smoothing`` loss terms on its mean action ``tanh(mu(s))``."""
-
-        def __init__(self, *args: Any, smoothing: Sequence[SmoothingLoss] | None = None,
-                     **kwargs: Any) -> None:
-            self._init_smoothing(smoothing)
-            kwargs.setdefault("replay_buffer_class", SmoothingReplayBuffer)
-            super().__init__(*args, **kwargs)
-
-        def _setup_model(self) -> None:
-            super()._setup_model()
-            self._install_hooks(self.actor.optimizer, self.critic.optimizer)
 
         def _policy_mean(self, obs: th.Tensor) -> th.Tensor:
             return self.actor(obs, deterministic=True)
-
-        _critic_values = SmoothTD3._critic_values
-        _smoothing_batch = SmoothTD3._smoothing_batch
 
 
     class SmoothPPO(_Smoothing, PPO):
