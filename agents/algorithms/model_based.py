@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
@@ -228,10 +228,23 @@ class EnvUnitLipsNet(nn.Module):
         out = self.net(x)
         return torch.clamp(out, self.action_low, self.action_high) if clip else out
 
+    def _normalised(self, env_action: torch.Tensor) -> torch.Tensor:
+        half = (self.action_high - self.action_low) / 2
+        return (env_action - (self.action_high + self.action_low) / 2) / half
+
     def forward(self, x: torch.Tensor, clip: bool = True) -> torch.Tensor:
         """The action in normalised units (``[-1, 1]`` at the bounds; beyond if not clipped)."""
-        half = (self.action_high - self.action_low) / 2
-        return (self.env_action(x, clip) - (self.action_high + self.action_low) / 2) / half
+        return self._normalised(self.env_action(x, clip))
+
+    def forward_and_penalty(self, x: torch.Tensor, clip: bool = True
+                            ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(forward(x, clip), term)``: LipsNet's penalty as a loss term instead of its
+        gradient hook (:meth:`lipsnet.LipsNet.forward_and_penalty`), for ``torch.func.vmap``
+        over stacked actors (:mod:`agents.algorithms.model_based_population`)."""
+        out, term = self.net.forward_and_penalty(x)
+        if clip:
+            out = torch.clamp(out, self.action_low, self.action_high)
+        return self._normalised(out), term
 
     def lipschitz(self, x: torch.Tensor) -> torch.Tensor:
         """K(x), the bound in the env's action units."""
@@ -422,7 +435,8 @@ class ModelBasedAgent(OffPolicyAgent):
         """The factor of every model reward in a rollout's return (INFADP's option; 1 here)."""
         return 1.0
 
-    def rollout(self, obs: torch.Tensor, state: torch.Tensor, n: int) -> Rollout:
+    def rollout(self, obs: torch.Tensor, state: torch.Tensor, n: int,
+                policy: Callable[[torch.Tensor], torch.Tensor] | None = None) -> Rollout:
         """Roll the model ``n`` steps under the policy from clean ``state``.
 
         Differentiable with respect to the actor's parameters when grad is enabled. The policy
@@ -431,7 +445,11 @@ class ModelBasedAgent(OffPolicyAgent):
         after a terminating step are masked out (the original's done mask), and each is
         multiplied by :attr:`reward_scale` (``returns`` is in those units). With
         ``rollout_clip=False`` neither the actor nor the model clips the action.
+
+        ``policy``: observations -> normalised actions in place of this agent's actor (a
+        population's stacked actors over its members' batches, folded into one).
         """
+        policy = self._rollout_action if policy is None else policy
         gamma, scale = self.config.gamma, self.reward_scale
         returns = torch.zeros(state.shape[0])
         alive = torch.ones(state.shape[0])
@@ -440,7 +458,7 @@ class ModelBasedAgent(OffPolicyAgent):
         for k in range(n):
             seen = obs if (k == 0 and self.config.rollout_obs == "stored") else \
                 self.model.observe(x)
-            out = self.model.step(x, self.to_env_units(self._rollout_action(seen)),
+            out = self.model.step(x, self.to_env_units(policy(seen)),
                                   clip=self.config.rollout_clip)
             returns = returns + (scale * gamma**k) * alive * out.reward
             if out.constraint is not None:
@@ -455,9 +473,15 @@ class ModelBasedAgent(OffPolicyAgent):
             return self.actor(seen, clip=False)
         return self.actor(seen)
 
-    def bootstrap(self, ro: Rollout, n: int) -> torch.Tensor:
-        """``gamma^n * alive * V'(o(x_n))``, shape (B,) (V' frozen; gradient reaches x_n)."""
-        v_next = self.value_target(self.model.observe(ro.final_state)).squeeze(-1)
+    def bootstrap(self, ro: Rollout, n: int,
+                  value_target: Callable[[torch.Tensor], torch.Tensor] | None = None
+                  ) -> torch.Tensor:
+        """``gamma^n * alive * V'(o(x_n))``, shape (B,) (V' frozen; gradient reaches x_n).
+
+        ``value_target``: observations ``(B, obs_dim)`` -> ``(B, 1)`` in place of this agent's
+        V' (a population's stacked V')."""
+        value_target = self.value_target if value_target is None else value_target
+        v_next = value_target(self.model.observe(ro.final_state)).squeeze(-1)
         return (self.config.gamma**n) * ro.alive * v_next
 
     def value_loss(self, obs: torch.Tensor, state: torch.Tensor, rollout: Rollout | None = None
