@@ -1,5 +1,6 @@
 """Many runs in one process: :func:`train_population` trains N runs as one population
-(:class:`agents.algorithms.population.TD3Population`), each in the run directory a single run
+(TD3: :class:`agents.algorithms.population.TD3Population`; INFADP and SPIL:
+:mod:`agents.algorithms.model_based_population`), each in the run directory a single run
 writes.
 
     >>> from agents.runs import make_run_config
@@ -28,6 +29,7 @@ from typing import Any
 
 import torch
 
+from agents.algorithms.model_based_population import INFADPPopulation, SPILPopulation
 from agents.algorithms.population import MEMBER_FIELDS, PopulationError, TD3Population
 from agents.runs.checkpoint import (
     CHECKPOINT_FORMAT,
@@ -40,34 +42,50 @@ from agents.runs.lifecycle import Echo, Run, RunResult
 from agents.runs.logger import check_track
 from agents.runs.signals import StopFlag
 
-__all__ = ["check_population", "resumable_together", "resume_population", "train_population"]
+__all__ = ["POPULATIONS", "check_population", "member_fields", "resumable_together",
+           "resume_population", "train_population"]
+
+#: ``--algo`` -> the population class that trains its runs together, and the fields of the
+#: algorithm's config in which the members of one population may differ.
+POPULATIONS: dict[str, tuple[type, frozenset[str]]] = {
+    "td3": (TD3Population, MEMBER_FIELDS),
+    "infadp": (INFADPPopulation, INFADPPopulation.member_fields),
+    "spil": (SPILPopulation, SPILPopulation.member_fields),
+}
+
+
+def member_fields(algo: str) -> frozenset[str]:
+    """The config fields in which the members of an ``algo`` population may differ (none for
+    an algorithm that trains one run per process)."""
+    return POPULATIONS[algo][1] if algo in POPULATIONS else frozenset()
 
 
 def check_population(configs: Sequence[RunConfig]) -> None:
     """PopulationError naming the first setting the runs do not share (only the seed and the
-    algorithm's :data:`~agents.algorithms.population.MEMBER_FIELDS` may differ)."""
+    algorithm's :func:`member_fields` may differ)."""
     if not configs:
         raise PopulationError("a population needs at least one run")
     first = configs[0]
-    if first.algo != "td3":
-        raise PopulationError(f"populations train TD3 runs; --algo {first.algo} trains one run "
-                              f"per process")
+    if first.algo not in POPULATIONS:
+        raise PopulationError(f"populations train {', '.join(sorted(POPULATIONS))} runs; "
+                              f"--algo {first.algo} trains one run per process")
     if "mlp-sn" in (first.actor, *(m.name for m in first.methods)):
         raise PopulationError("mlp-sn cannot be batched yet: torch's spectral-norm "
                               "parametrisation does not run under torch.func.vmap")
-    skip = {"seed", "algo_config"}
-    mine = {k: v for k, v in identity(first).items() if k not in skip | {"td3"}}
+    fields = member_fields(first.algo)
+    skip = {"seed", "algo_config", first.algo}
+    mine = {k: v for k, v in identity(first).items() if k not in skip}
     for other in configs[1:]:
-        theirs = {k: v for k, v in identity(other).items() if k not in skip | {"td3"}}
+        theirs = {k: v for k, v in identity(other).items() if k not in skip}
         diff = sorted(k for k in mine if mine[k] != theirs.get(k))
         if diff:
             raise PopulationError(f"the runs differ in {diff}: only the seed and "
-                                  f"{sorted(MEMBER_FIELDS)} may differ within a population")
+                                  f"{sorted(fields)} may differ within a population")
         a, b = first.algo_config.to_dict(), other.algo_config.to_dict()
-        diff = sorted(k for k in a if k not in MEMBER_FIELDS and a[k] != b[k])
+        diff = sorted(k for k in a if k not in fields and a[k] != b[k])
         if diff:
             raise PopulationError(f"the runs differ in {diff}: only the seed and "
-                                  f"{sorted(MEMBER_FIELDS)} may differ within a population")
+                                  f"{sorted(fields)} may differ within a population")
     for key in ("total_steps", "checkpoint_every", "eval_every", "log_every"):
         values = {getattr(c, key) for c in configs}
         if len(values) > 1:
@@ -141,7 +159,7 @@ def _train(runs: list[Run], *, progress: bool, tensorboard: bool, threads: int |
 
     if threads is not None:
         torch.set_num_threads(int(threads))
-    population = TD3Population([r.agent for r in runs])
+    population = POPULATIONS[runs[0].run.algo][0]([r.agent for r in runs])
     total = int(runs[0].run.total_steps)
     for r in runs:
         r.open_books(tensorboard, track)
@@ -152,7 +170,7 @@ def _train(runs: list[Run], *, progress: bool, tensorboard: bool, threads: int |
                desc=f"{len(runs)} x {first.network} on {first.env}")
     t0 = time.perf_counter()
 
-    def callback(pop: TD3Population, finished: list[list[dict[str, float]]]) -> bool:
+    def callback(pop: Any, finished: list[list[dict[str, float]]]) -> bool:
         if any(r.checkpoint_due for r in runs):
             pop.sync_members()
         bar.update(sum(r.after_iteration(f) for r, f in zip(runs, finished, strict=True)))

@@ -3,7 +3,7 @@
 A seed grid is N runs that differ only in their seed. With ``population_size`` N > 1 in the
 spec (or ``--population-size N``), the points of one configuration that differ only in the
 seed and the population's member fields (learning rates, noise levels:
-:data:`agents.algorithms.population.MEMBER_FIELDS`) train together as one population
+:func:`agents.runs.population.member_fields` of the algorithm) train together as one population
 (:func:`agents.runs.population.train_population`), up to N at a time; every point keeps its
 own run directory, status and evaluation, so a report reads a sweep run either way.
 
@@ -26,8 +26,8 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 
-from agents.algorithms.population import MEMBER_FIELDS, PopulationError
-from agents.runs.population import check_population
+from agents.algorithms.population import PopulationError
+from agents.runs.population import check_population, member_fields
 from agents.sweep.spec import Point, run_config
 
 __all__ = ["population_groups", "population_key"]
@@ -48,7 +48,8 @@ def population_key(point: Point) -> str | None:
         data.pop(key, None)
     algo = data.get(config.algo)
     if isinstance(algo, dict):
-        data[config.algo] = {k: v for k, v in algo.items() if k not in MEMBER_FIELDS}
+        fields = member_fields(config.algo)
+        data[config.algo] = {k: v for k, v in algo.items() if k not in fields}
     return json.dumps(data, sort_keys=True, default=str)
 
 
