@@ -242,3 +242,29 @@ def test_a_killed_spil_population_resumes_exactly(tmp_path: Path) -> None:
         assert equal({k: v for k, v in a.items() if k != "env"},
                      {k: v for k, v in b.items() if k != "env"})
     assert agents[0][0]["extra"] != agents[0][1]["extra"]  # each member's own multiplier
+
+
+def test_a_dry_run_estimates_the_training_time(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """``--dry-run --estimate``: a population of 2 and a single run, each kind timed once,
+    dealt to 2 workers (the wall time is the longer task), nothing written."""
+    from agents import sweep
+    from agents.sweep.estimate import estimate
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'name = "est"\npopulation_size = 2\n[grid]\nseed = [0, 1, 2]\n[train]\n'
+                    f'env = "{DI}"\nalgo = "infadp"\ntotal_steps = 5000\n'
+                    f'actor_hidden = [16, 16]\ncritic_hidden = [16, 16]\n')
+    out = tmp_path / "out"
+    assert sweep.main([str(spec), "--out", str(out), "--dry-run", "--estimate",
+                       "--workers", "2"]) == 0
+    assert "(2 tasks; 2 kinds measured" in capsys.readouterr().out and not out.exists()
+    loaded = sweep.load_spec(spec)
+    rows = [(p, "new") for p in loaded.points]
+    two = estimate(rows, out, 2, workers=2, steps=100)
+    assert (two.tasks, two.kinds) == (2, 2)
+    assert two.cpu_seconds / 2 <= two.wall_seconds < two.cpu_seconds
+    one = estimate(rows, out, 1, workers=1, steps=100)  # one worker: the tasks' sum
+    assert (one.tasks, one.kinds) == (3, 1) and one.wall_seconds == one.cpu_seconds
+    with pytest.raises(SystemExit):
+        sweep.main([str(spec), "--out", str(out), "--estimate"])  # only with --dry-run

@@ -2,6 +2,7 @@
 
     python -m agents.sweep benchmarks/sweeps/actors_double_integrator.toml --workers 2
     python -m agents.sweep SPEC.toml --dry-run                # the grid and its size
+    python -m agents.sweep SPEC.toml --dry-run --estimate     # and its training time
     python -m agents.sweep SPEC.toml --backend ray --address auto
     python -m agents.report runs/sweeps/actors_double_integrator
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 import time
@@ -54,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "process (spec population_size, else 1: every point alone)")
     p.add_argument("--retry-failed", action="store_true", help="rerun failed points too")
     p.add_argument("--dry-run", action="store_true", help="print the grid, run nothing")
+    p.add_argument("--estimate", action="store_true",
+                   help="with --dry-run: time a short copy of each kind of task (seconds "
+                        "each) and print the estimated training time (agents.sweep.estimate)")
     p.add_argument("--zoo", type=Path, default=None, metavar="DIR",
                    help="write every finished point into the model-zoo directory DIR (its "
                         "policy, config and evaluation: python -m agents.zoo list --zoo DIR)")
@@ -121,10 +126,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 check_output_dir(args.zoo, "--zoo")
             except ValueError as exc:
                 raise SpecError(str(exc)) from None
+        if args.estimate and not args.dry_run:
+            raise SpecError("--estimate goes with --dry-run")
         if args.dry_run:
             size = args.population_size or sweep.population_size
-            print(format_plan(sweep, sweep_dir, plan(sweep, sweep_dir,
-                                                     retry_failed=args.retry_failed), size))
+            rows = plan(sweep, sweep_dir, retry_failed=args.retry_failed)
+            print(format_plan(sweep, sweep_dir, rows, size))
+            if args.estimate:
+                from agents.sweep.estimate import estimate
+
+                workers = args.workers or os.cpu_count() or 1
+                print("  " + estimate(rows, sweep_dir, size, workers).line())
             return 0
         t0 = time.perf_counter()
         outcome = run_sweep(sweep, sweep_dir, backend=args.backend, workers=args.workers,
