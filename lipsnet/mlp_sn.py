@@ -18,7 +18,7 @@ from torch.nn.utils.parametrizations import spectral_norm
 
 from . import validation as check
 from .activations import ActivationFactory, lipschitz_of
-from .network import build_mlp
+from .network import build_mlp, check_input
 
 __all__ = ["MLPSN"]
 
@@ -101,15 +101,12 @@ class MLPSN(nn.Module):
             return [float(torch.linalg.matrix_norm(lin.weight, ord=2)) for lin in self.linears()]
 
     def forward(self, x: Tensor) -> Tensor:
-        if not isinstance(x, Tensor):
-            raise TypeError(f"x must be a torch.Tensor, got {type(x).__name__}")
+        check_input(x, next(self.parameters()).dtype, training=self.training)
         if x.dim() not in (1, 2) or x.shape[-1] != self.in_features:
             raise ValueError(
                 f"x must have shape ({self.in_features},) or (batch, {self.in_features}), "
                 f"got {tuple(x.shape)}"
             )
-        if self.training and not bool(torch.isfinite(x).all()):
-            raise ValueError("x contains NaN or inf (checked in training mode)")
         return self.net(x)
 
     def extra_repr(self) -> str:

@@ -38,7 +38,9 @@ def members(seeds: list[int], actor: str = "mlp", methods: tuple[str, ...] = (),
 
 def state(agent: TD3) -> list[torch.Tensor]:
     return [t.detach().clone() for t in (*agent.actor.parameters(), *agent.critic.parameters(),
-                                         *agent.actor_target.parameters())] + \
+                                         *agent.actor_target.parameters(),
+                                         *agent.actor.buffers(), *agent.actor_target.buffers())
+            ] + \
         [agent.buffer.data[: len(agent.buffer)].clone()]
 
 
@@ -71,6 +73,33 @@ def test_a_member_does_not_depend_on_the_others() -> None:
                                                           strict=True))  # reproducible
 
 
+def test_a_spectral_norm_population_of_one_is_the_single_run_to_rounding() -> None:
+    """MLP-SN: not bit for bit (the first layer's weight gradient, through the stacked
+    parametrised weights, rounds differently by about 1e-8), equal to rounding after 100
+    updates, the power-iteration vectors included."""
+    single = members([5], "mlp-sn")[0].learn(250)
+    pop = TD3Population(members([5], "mlp-sn")).learn(250)
+    assert pop.members[0].n_updates == single.n_updates == 150
+    for x, y in zip(state(single)[:-1], state(pop.members[0])[:-1], strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-6)
+
+
+def test_spectral_norm_members_iterate_their_own_vectors() -> None:
+    """MLP-SN's power iteration (in place, in every training call: not mappable by vmap)
+    runs per member: member 0 is the same beside another seed, and its vectors moved."""
+    fresh = members([3], "mlp-sn")[0]
+    a = TD3Population(members([3, 4], "mlp-sn", ("caps",))).learn(400)
+    b = TD3Population([*members([3], "mlp-sn", ("caps",)),
+                       *members([8], "mlp-sn", ("caps",), actor_lr=3e-4)]).learn(400)
+    assert same(state(a.members[0]), state(b.members[0]))
+    assert not same(state(a.members[1]), state(b.members[1]))
+    after = dict(a.members[0].actor.named_buffers())
+    for name, before in fresh.actor.named_buffers():
+        # u and v move (but a unit vector of one entry: the last layer's u), the scales stay
+        moves = name.endswith(("_u", "_v")) and before.numel() > 1
+        assert torch.equal(before, after[name]) is not moves, name
+
+
 def test_per_member_learning_rates_are_each_members_own() -> None:
     """A member at its own rates follows the single run at those rates (two members' batched
     kernels round differently from one's: to float precision, over a few updates)."""
@@ -91,8 +120,9 @@ def test_members_that_cannot_share_a_population_are_named() -> None:
         TD3Population([*members([0], "mlp"), *members([1], "lipsnet-l")])
     with pytest.raises(PopulationError, match="methods"):
         TD3Population([*members([0]), *members([1], "mlp", ("caps",))])
-    configs = [make_run_config({"env": DI, "actor": "mlp-sn", "seed": s}) for s in (0, 1)]
-    with pytest.raises(PopulationError, match="mlp-sn cannot be batched"):
+    configs = [make_run_config({"env": DI, "actor": a, "seed": s})
+               for a, s in (("mlp", 0), ("mlp-sn", 1))]
+    with pytest.raises(PopulationError, match="actor"):
         train_population(configs, ["a", "b"])
 
 

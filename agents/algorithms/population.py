@@ -45,6 +45,7 @@ import numpy as np
 import torch
 from torch import nn
 from torch.func import functional_call, vmap
+from torch.nn.utils import parametrize
 
 from agents.algorithms.td3 import TD3, td_target
 from agents.methods.base import UpdateContext
@@ -93,6 +94,11 @@ class Stacked:
                     b.data = stack.data[i]
             self.buffers[name] = stack
 
+    @property
+    def n(self) -> int:
+        """The number of members."""
+        return next(iter(self.params.values())).shape[0]
+
     def tensors(self) -> list[torch.Tensor]:
         """The stacked parameters, in the members' parameter order."""
         return [self.params[n] for n in self.names]
@@ -114,6 +120,22 @@ class _WithPenalty(nn.Module):
         return out, out.new_zeros(()) if term is None else term
 
 
+def _plain_copy(module: nn.Module) -> nn.Module:
+    """A deep copy of ``module`` whose parametrised tensors are plain parameters (their values
+    are never read: the stacked call passes its own).
+
+    torch's ``remove_parametrizations`` edits the parametrised module's class, which a deep
+    copy shares with the original: each copied module gets a class of its own first."""
+    plain = copy.deepcopy(module).train(False)  # evaluation mode: no power-iteration step
+    for sub in plain.modules():
+        if parametrize.is_parametrized(sub):
+            cls = type(sub)
+            sub.__class__ = type(cls.__name__, cls.__bases__, dict(cls.__dict__))
+            for name in list(sub.parametrizations):
+                parametrize.remove_parametrizations(sub, name)
+    return plain
+
+
 class StackedActor:
     """The members' actors as one callable on ``(N, B, obs_dim)`` (``vmap`` of the actor).
 
@@ -121,13 +143,27 @@ class StackedActor:
     work under ``vmap``) is called through its ``forward_and_penalty``: every call with a
     gradient records the term with the same gradient, and :meth:`take_penalties` returns their
     sum per member for the loss.
+
+    A parametrised weight (MLP-SN's spectral norm, whose power iteration updates its vectors
+    in place in every training-mode call: ``vmap`` cannot map that) is computed member by
+    member through the actor's own parametrisations, outside the mapped call, and the mapped
+    call uses the results as plain weights (:meth:`_parametrised`): each member's power
+    iteration is its single run's, bit for bit.
     """
 
     def __init__(self, stacked: Stacked, template: nn.Module) -> None:
         self.stacked = stacked
         self.base = copy.deepcopy(template)
         self.has_penalty = callable(getattr(self.base, "forward_and_penalty", None))
-        module: nn.Module = _WithPenalty(self.base) if self.has_penalty else self.base
+        # (name of the weight, its parametrisations, their tensors' prefix) per parametrised
+        # weight; the mapped module is a copy of the actor with those weights made plain
+        self._chains = [(f"{at}{weight}".lstrip("."), chain, f"{at}parametrizations.{weight}.")
+                        for name, sub in self.base.named_modules()
+                        if parametrize.is_parametrized(sub)
+                        for weight, chain in sub.parametrizations.items()
+                        for at in [f"{name}." if name else ""]]
+        self._plain = _plain_copy(self.base) if self._chains else self.base
+        module: nn.Module = _WithPenalty(self._plain) if self.has_penalty else self._plain
         prefix = "net." if self.has_penalty else ""
 
         def one(params: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor],
@@ -140,10 +176,29 @@ class StackedActor:
 
     def train(self, mode: bool = True) -> StackedActor:
         self.base.train(mode)
+        self._plain.train(mode)
         return self
 
+    def _parametrised(self) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """The mapped call's parameters and buffers: the stacks, with every parametrised
+        weight computed per member (its slices through the actor's own parametrisations, in
+        the actor's mode: spectral norm's training-mode power iteration writes each member's
+        vectors in place, in their stacks) and stacked."""
+        params, buffers = self.stacked.params, self.stacked.buffers
+        if not self._chains:
+            return params, buffers
+        tensors = {**params, **buffers}
+        params = {k: v for k, v in params.items() if ".parametrizations." not in
+                  f".{k}"}
+        buffers = {k: v for k, v in buffers.items() if ".parametrizations." not in f".{k}"}
+        for name, chain, prefix in self._chains:
+            own = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+            params[name] = torch.stack([functional_call(chain, {k: v[i] for k, v in own.items()},
+                                                        ()) for i in range(self.stacked.n)])
+        return params, buffers
+
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        out = self._forward(self.stacked.params, self.stacked.buffers, x)
+        out = self._forward(*self._parametrised(), x)
         if not self.has_penalty:
             return out
         out, term = out

@@ -52,9 +52,6 @@ def check_population(configs: Sequence[RunConfig]) -> None:
     if first.algo != "td3":
         raise PopulationError(f"populations train TD3 runs; --algo {first.algo} trains one run "
                               f"per process")
-    if "mlp-sn" in (first.actor, *(m.name for m in first.methods)):
-        raise PopulationError("mlp-sn cannot be batched yet: torch's spectral-norm "
-                              "parametrisation does not run under torch.func.vmap")
     skip = {"seed", "algo_config"}
     mine = {k: v for k, v in identity(first).items() if k not in skip | {"td3"}}
     for other in configs[1:]:
