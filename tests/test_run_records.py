@@ -20,22 +20,33 @@ def _progress(run_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_action_penalty_logs_the_true_return_and_the_penalty_apart(tmp_path: Path) -> None:
-    """Random actions only (no update): the same seed takes the same actions with and without
-    the penalty, so the env's returns are equal and the penalty is logged on its own."""
-    options = {"env": ENV, "total_steps": 600, "random_steps": 600, "learning_starts": 600,
-               "buffer_size": 1000, "critic_hidden": [8], "eval_episodes": 0}
+@pytest.mark.parametrize(("algo", "method"), [
+    ("td3", "action-penalty"), ("td3", "jerk-penalty"), ("ppo", "action-penalty"),
+    ("ppo", "jerk-penalty"),
+])
+def test_reward_penalties_log_the_true_return_and_the_penalty_apart(tmp_path: Path, algo: str,
+                                                                     method: str) -> None:
+    """No update before the episodes end (TD3: random actions only; PPO: one rollout), so the
+    same seed takes the same actions with and without the penalty: the env's returns are
+    equal and the penalty is logged on its own."""
+    options = {"env": ENV, "total_steps": 600, "eval_episodes": 0, "algo": algo}
+    if algo == "td3":
+        options.update({"random_steps": 600, "learning_starts": 600, "buffer_size": 1000,
+                        "critic_hidden": [8]})
+    else:
+        options.update({"num_envs": 2, "num_steps": 300})
     plain, penalised = tmp_path / "plain", tmp_path / "penalised"
     train_run(make_run_config(options), plain, progress=False, tensorboard=False)
-    train_run(make_run_config({**options, "method": ["action-penalty:alpha=0.5"]}), penalised,
+    train_run(make_run_config({**options, "method": [f"{method}:alpha=0.5"]}), penalised,
               progress=False, tensorboard=False)
     a, b = _progress(plain), _progress(penalised)
-    assert len(a) == len(b) == 3  # 200-step episodes
+    assert len(a) == len(b) == (3 if algo == "td3" else 2)  # 200-step episodes, 300 per env
     for x, y in zip(a, b, strict=True):
         assert float(y["return"]) == pytest.approx(float(x["return"]), rel=1e-5)
         assert x["penalty"] == "" and float(y["penalty"]) > 0
-        # alpha * sum |a_t - a_{t-1}| of uniform actions in [-5, 5]: about 0.5 * 199 * 10 / 3
-        assert 0.7 < float(y["penalty"]) / (0.5 * 199 * 10 / 3) < 1.3
+        if (algo, method) == ("td3", "action-penalty"):
+            # alpha * sum |a_t - a_{t-1}| of uniform actions in [-5, 5]: about 0.5 * 199 * 10/3
+            assert 0.7 < float(y["penalty"]) / (0.5 * 199 * 10 / 3) < 1.3
 
 
 def test_the_checkpoint_keeps_the_episode_penalty_for_resume(tmp_path: Path) -> None:

@@ -12,9 +12,10 @@ known. :class:`OffPolicyAgent` owns that loop and everything around it:
 * episode bookkeeping (return, length, count) and one record per finished episode, with the
   ``smoothness`` scores the fluctuation wrapper puts in the last ``info``. The record's
   ``return`` is the env's own: a reward penalty that reports what it subtracted in
-  ``info["action_penalty"]`` (:class:`smoothgym.wrappers.ActionRatePenalty`, the
-  ``action-penalty`` method) is added back, and its sum is the record's ``penalty`` (the agent
-  learns from the penalised reward, ``return - penalty``);
+  ``info`` (:data:`PENALTY_KEYS`: :class:`smoothgym.wrappers.ActionRatePenalty` and
+  :class:`~smoothgym.wrappers.ActionJerkPenalty`, the ``action-penalty`` and ``jerk-penalty``
+  methods) is added back, and its sum is the record's ``penalty`` (the agent learns from the
+  penalised reward, ``return - penalty``);
 * ``iteration`` / ``learn``, the learning-rate schedule, and the loop's part of
   ``state_dict`` / ``load_state_dict`` (counters, current observation, random streams, env).
 
@@ -66,8 +67,14 @@ from agents.utils import jsonable
 from smoothgym import validation
 
 LR_SCHEDULES = ("constant", "linear")
-#: The info key in which a reward penalty reports what it subtracted from the env's reward.
-PENALTY_KEY = "action_penalty"
+#: The info keys in which the reward penalties report what they subtracted from the env's
+#: reward (a vector env's: the ``(num_envs,)`` arrays, with their ``_key`` masks).
+PENALTY_KEYS = ("action_penalty", "action_jerk_penalty")
+
+
+def reward_penalty(info: Mapping[str, Any]) -> float:
+    """What the reward penalties subtracted from this step's reward (0.0 without one)."""
+    return sum(float(info.get(key, 0.0)) for key in PENALTY_KEYS)
 
 _C = TypeVar("_C", bound="OffPolicyConfig")
 _A = TypeVar("_A", bound="OffPolicyAgent")
@@ -419,7 +426,7 @@ class OffPolicyAgent(DeterministicActing):
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         self._store(action, float(reward), bool(terminated), next_obs)
         self.global_step += 1
-        penalty = float(info.get(PENALTY_KEY, 0.0))
+        penalty = reward_penalty(info)
         self.ep_return += float(reward) + penalty
         self.ep_penalty += penalty
         self.ep_length += 1

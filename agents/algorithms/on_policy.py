@@ -40,7 +40,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.algorithms.off_policy import DeterministicActing, pickle_env, scheduled_lr
+from agents.algorithms.off_policy import (
+    PENALTY_KEYS,
+    DeterministicActing,
+    pickle_env,
+    scheduled_lr,
+)
 from smoothgym import validation
 
 _A = TypeVar("_A", bound="OnPolicyAgent")
@@ -132,7 +137,8 @@ class OnPolicyAgent(DeterministicActing):
         self.global_step = 0
         self.n_updates = 0
         self.episodes = 0
-        self.ep_return = np.zeros(n)
+        self.ep_return = np.zeros(n)  # the env's own return (reward penalties added back)
+        self.ep_penalty = np.zeros(n)  # the reward penalties subtracted in this episode
         self.ep_length = np.zeros(n, dtype=np.int64)
         self.return_acc = np.zeros(n)  # the discounted return NormalizeReward tracks
         self.return_stats = np.array([0.0, 1.0, 1e-4])  # its running mean, var, count
@@ -217,11 +223,13 @@ class OnPolicyAgent(DeterministicActing):
             flat["rewards"][t] = self._scale_rewards(rewards, dones)
             flat["terminated"][t], flat["dones"][t] = terminated, dones
             self.global_step += n
-            self.ep_return += rewards
+            penalty = _reward_penalties(info, n)
+            self.ep_return += rewards + penalty
+            self.ep_penalty += penalty
             self.ep_length += 1
             for i in np.flatnonzero(dones):
                 finished.append(self._episode_record(info, i, bool(terminated[i])))
-            self.ep_return[dones], self.ep_length[dones] = 0.0, 0
+            self.ep_return[dones], self.ep_penalty[dones], self.ep_length[dones] = 0.0, 0.0, 0
             next_obs = np.asarray(next_obs, dtype=np.float32)
             self.prev_obs = np.where(dones[:, None], next_obs, self.obs)
             self.obs = next_obs
@@ -240,6 +248,8 @@ class OnPolicyAgent(DeterministicActing):
         rec = {"step": self.global_step, "episode": self.episodes,
                "return": float(self.ep_return[i]), "length": int(self.ep_length[i]),
                "terminated": float(terminated)}
+        if self.ep_penalty[i]:
+            rec["penalty"] = float(self.ep_penalty[i])
         smooth, mask = info.get("smoothness"), info.get("_smoothness")
         if isinstance(smooth, Mapping) and mask is not None and mask[i]:
             for key in ("fluctuation", "sm"):
@@ -316,7 +326,8 @@ class OnPolicyAgent(DeterministicActing):
             "gen_rng": self.gen.get_state(), "np_rng": self.rng.bit_generator.state,
             "counters": {"global_step": self.global_step, "n_updates": self.n_updates,
                          "episodes": self.episodes},
-            "ep_return": self.ep_return.tolist(), "ep_length": self.ep_length.tolist(),
+            "ep_return": self.ep_return.tolist(), "ep_penalty": self.ep_penalty.tolist(),
+            "ep_length": self.ep_length.tolist(),
             "return_acc": self.return_acc.tolist(), "return_stats": self.return_stats.tolist(),
             "obs": None if self.obs is None else self.obs.tolist(),
             "prev_obs": None if self.prev_obs is None else self.prev_obs.tolist(),
@@ -334,6 +345,9 @@ class OnPolicyAgent(DeterministicActing):
         if state.get("env") is not None:
             self.env = pickle.loads(state["env"])
             self.ep_return = np.asarray(state["ep_return"], dtype=np.float64)
+            # absent in older checkpoints
+            self.ep_penalty = np.asarray(state.get("ep_penalty", np.zeros_like(self.ep_return)),
+                                         dtype=np.float64)
             self.ep_length = np.asarray(state["ep_length"], dtype=np.int64)
             self.obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
             prev = state.get("prev_obs")
@@ -342,4 +356,15 @@ class OnPolicyAgent(DeterministicActing):
             # Not picklable: new episodes from a seed fixed by the step count (deterministic,
             # but not the uninterrupted run).
             self._reset(seed=self.seed + self.global_step)
-            self.ep_return[:], self.ep_length[:] = 0.0, 0
+            self.ep_return[:], self.ep_penalty[:], self.ep_length[:] = 0.0, 0.0, 0
+
+
+def _reward_penalties(info: Mapping[str, Any], n: int) -> np.ndarray:
+    """What the reward penalties subtracted from each sub-env's reward this step, ``(n,)``
+    (zero where a penalty's ``_key`` mask is off, and without a penalty)."""
+    total = np.zeros(n)
+    for key in PENALTY_KEYS:
+        if key in info:
+            mask = info.get(f"_{key}", np.ones(n, dtype=bool))
+            total += np.where(mask, np.asarray(info[key], dtype=np.float64), 0.0)
+    return total
