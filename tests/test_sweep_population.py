@@ -56,15 +56,15 @@ def _equal_to(run_dirs: list[Path], references: list[Path]) -> None:
 
 def test_groups_are_configurations_that_differ_in_seed_and_member_fields() -> None:
     grid = _expand(SPEC.replace("seed = [0, 1, 2]", 'seed = [0, 1, 2]\nactor_lr = [1e-3, 3e-4]\n'
-                                                    'actor = ["mlp", "mlp-sn"]'))
+                                                    'algo = ["td3", "sac"]'))
     rows = [(p, "new") for p in grid.points]
-    groups = [[(p.axes["actor"], p.seed, p.axes["actor_lr"]) for p in g]
+    groups = [[(p.axes["algo"], p.seed, p.axes["actor_lr"]) for p in g]
               for g in population_groups(rows, 4)]
-    # mlp: the 6 (seed, lr) points are one configuration up to member fields, 4 + 2;
-    # mlp-sn cannot be batched: every point alone
+    # td3: the 6 (seed, lr) points are one configuration up to member fields, 4 + 2;
+    # sac trains one run per process: every point alone
     assert sorted(map(len, groups)) == [1] * 6 + [2, 4]
     assert all(len({a for a, _, _ in g}) == 1 for g in groups)
-    assert all(population_key(p) is None for p in grid.points if p.axes["actor"] == "mlp-sn")
+    assert all(population_key(p) is None for p in grid.points if p.axes["algo"] == "sac")
     # what differs in a field of no member makes another population
     other = _expand(SPEC.replace("seed = [0, 1, 2]", 'seed = [0, 1]\nbatch_size = [32, 64]'))
     assert len({population_key(p) for p in other.points}) == 2

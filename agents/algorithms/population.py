@@ -31,8 +31,10 @@ step), which TD3's training amplifies: a member of a larger population is a run 
 distribution as the single run, not its digits (tests/test_population.py checks each claim).
 
 The actor is evaluated with ``torch.func.functional_call`` under ``torch.func.vmap`` (the
-actor's own code, mapped over members); the twin critic, already a batch of two heads, becomes
-a batch of 2N heads (:func:`agents.networks.critics.stacked_twin_q`).
+actor's own code, mapped over members), except the plain MLP actor, whose N copies are one
+batched matrix product per layer (the same function without ``vmap``'s per-call dispatch,
+which at these sizes costs as much as the arithmetic); the twin critic, already a batch of two
+heads, becomes a batch of 2N heads (:func:`agents.networks.critics.stacked_twin_q`).
 """
 
 from __future__ import annotations
@@ -120,6 +122,43 @@ class _WithPenalty(nn.Module):
         return out, out.new_zeros(()) if term is None else term
 
 
+#: The activations of a plain MLP actor, and their functions.
+_ACTIVATIONS: dict[type[nn.Module], Callable[[torch.Tensor], torch.Tensor]] = {
+    nn.ReLU: torch.relu, nn.Tanh: torch.tanh}
+
+
+def _mlp_steps(module: nn.Module) -> list[str | Callable[[torch.Tensor], torch.Tensor]] | None:
+    """A plain MLP (an ``nn.Sequential`` of ``nn.Linear`` layers and ReLU / tanh, the ``mlp``
+    actor) as its steps: a Linear layer's parameter prefix, or an activation's function; None
+    for any other network (those are mapped with ``vmap``)."""
+    if type(module) is not nn.Sequential:
+        return None
+    steps: list[str | Callable[[torch.Tensor], torch.Tensor]] = []
+    for name, layer in module.named_children():
+        if type(layer) is nn.Linear and layer.bias is not None:
+            steps.append(f"{name}.")
+        elif type(layer) in _ACTIVATIONS:
+            steps.append(_ACTIVATIONS[type(layer)])
+        else:
+            return None
+    return steps
+
+
+def _stacked_mlp(steps: Sequence[str | Callable[[torch.Tensor], torch.Tensor]],
+                 params: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    """N MLPs at once on ``(N, B, in)``: one batched matrix product per layer, as
+    :func:`agents.networks.critics.stacked_twin_q` does for the critics (the same function as
+    mapping the MLP with ``vmap``, without its per-call dispatch)."""
+    h = x
+    for step in steps:
+        if isinstance(step, str):
+            w, b = params[step + "weight"], params[step + "bias"]
+            h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
+        else:
+            h = step(h)
+    return h
+
+
 def _plain_copy(module: nn.Module) -> nn.Module:
     """A deep copy of ``module`` whose parametrised tensors are plain parameters (their values
     are never read: the stacked call passes its own).
@@ -173,6 +212,7 @@ class StackedActor:
 
         self._forward = vmap(one)
         self._pending: list[torch.Tensor] = []
+        self._mlp = _mlp_steps(self.base)
 
     def train(self, mode: bool = True) -> StackedActor:
         self.base.train(mode)
@@ -198,6 +238,8 @@ class StackedActor:
         return params, buffers
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if self._mlp is not None:
+            return _stacked_mlp(self._mlp, self.stacked.params, x)
         out = self._forward(*self._parametrised(), x)
         if not self.has_penalty:
             return out
