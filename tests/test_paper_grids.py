@@ -203,7 +203,8 @@ def scripts(monkeypatch: pytest.MonkeyPatch) -> Any:
 
 
 def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
-                    protocol: dict[str, Any], train_noise: float, rng: np.random.Generator,
+                    protocol: dict[str, Any], train_noise: float | str,
+                    rng: np.random.Generator,
                     skip: tuple[str, int] | None = None,
                     variants: dict[str, str] | None = None) -> dict[tuple[str, str, str], list]:
     """A sweep directory as agents.sweep writes it, with random scores; returns them as
@@ -211,7 +212,7 @@ def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
     ``actors`` that are a spec's [grid] variant rows, with the actor each one runs."""
     variants = variants or {}
     points, scores = [], {}
-    labels = [f"{x:g}" for x in protocol["obs_noise"]]
+    labels = [x if isinstance(x, str) else f"{x:g}" for x in protocol["obs_noise"]]
     for actor in actors:
         axis = "variant" if actor in variants else "actor"
         for seed in range(seeds):
@@ -366,6 +367,41 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     mpc_row = got[("0", "MPC (H=2, noise-free)")]
     assert mpc_row[0] == "3 ep." and mpc_row[2] == \
         f"{np.mean(whole.returns):.4f} ± {np.std(whole.returns):.4f}"
+
+
+def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path,
+                                                                 monkeypatch: Any) -> None:
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    env, actors = "SmoothGym/ReacherEasy-v0", ["mlp", "lipsnet-l", "lipsnet-g"]
+    noisy = synthetic_sweep(tmp_path / "noise", env, actors, 5,
+                            {"episodes": 2, "obs_noise": ["paper", 0], "seed": 1000000},
+                            "paper", np.random.default_rng(2))
+    clean = synthetic_sweep(tmp_path / "clean", env, actors, 5,
+                            {"episodes": 2, "obs_noise": [0], "seed": 1000000}, 0,
+                            np.random.default_rng(3))
+    text = paper_4_3.report([tmp_path / "noise", tmp_path / "clean"])
+    assert "trained with table 15's noise (paper tables 5 and 6)" in text
+    assert "trained without noise (paper tables 3 and 4)" in text
+    noise_rows, clean_rows = (rows(part) for part in text.split("### TD3")[1:3])
+    for actor in actors:
+        ret = noisy[(actor, "paper", "return")]
+        _, low, high = stats.iqm_ci(ret)
+        cells = noise_rows[("paper", actor)]
+        assert cells[:2] == ["5", f"{np.sort(ret)[1:-1].mean():.1f} [{low:.1f}, {high:.1f}]"]
+        assert (cells[3], cells[6]) == paper_4_3.PAPER["noise"]["reacher"][actor]
+        # evaluated without noise after training with it: not a setting of the paper
+        assert (noise_rows[("0", actor)][3], noise_rows[("0", actor)][6]) == ("-", "-")
+        assert clean_rows[("0", actor)][0] == "5" and len(clean[(actor, "0", "return")]) == 5
+        assert (clean_rows[("0", actor)][3], clean_rows[("0", actor)][6]) == \
+            paper_4_3.PAPER["clean"]["reacher"][actor]
+    out = tmp_path / "fig11.png"
+    paper_4_3.figure([tmp_path / "noise", tmp_path / "clean"], out)
+    assert out.stat().st_size > 0
+    with pytest.raises(ValueError, match="trained with table 15's noise"):
+        paper_4_3.figure([tmp_path / "clean"], tmp_path / "none.png")
 
 
 def test_table_scripts_reject_a_directory_without_a_sweep(scripts: Any, tmp_path: Path,

@@ -1,0 +1,187 @@
+"""Paper section 4.3 (tables 3-6, figure 11): TD3 on DeepMind Control, in the paper's layout.
+
+The grids run through the sweep runner, one spec per task and noise setting
+(``benchmarks/sweeps/dmc_{reacher,cartpole}_{noise,clean}.toml``: TD3, table 13, trained and
+evaluated with table 15's noise or without noise); this script prints what is specific to the
+paper::
+
+    python benchmarks/paper_4_3.py table runs/sweeps/dmc_reacher_noise runs/sweeps/dmc_reacher_clean
+    python benchmarks/paper_4_3.py figure runs/sweeps/dmc_*_noise --out fig11.png
+
+``table`` prints one table per task and training setting: rows = (evaluation noise, actor),
+the final and the best (``best/``) policies, our IQM [95 % CI] and mean ± std over seeds
+(``agents.analysis.stats``, as ``agents.report``) beside the paper's mean ± std where the
+setting is the paper's (trained and evaluated with table 15's noise: tables 5 and 6; trained
+and evaluated without noise: tables 3 and 4). ``figure`` draws figure 11's layout from the
+grids trained with noise (evaluated with it): per task, each actor's IQM return and
+fluctuation ratio with its interval, beside the paper's means (tables 5 and 6). Scores per
+run: means over its evaluation episodes of the episode return (sum of the 1000 rewards) and
+of the fluctuation ratio (eq. 3, over the first 500 steps on cartpole and reacher, as the
+paper scored them: table 4's note).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from agents.analysis.paper_tables import (
+    FOOTNOTE,
+    describe,
+    emit,
+    load,
+    missing_lines,
+    paper_actor,
+    table,
+)
+
+IDS = {"cartpole": "SmoothGym/CartpoleSwingup-v0", "reacher": "SmoothGym/ReacherEasy-v0",
+       "cheetah": "SmoothGym/CheetahRun-v0", "walker": "SmoothGym/WalkerWalk-v0"}
+TASKS = {v: k for k, v in IDS.items()}
+ACTORS = ("mlp", "lipsnet-l", "lipsnet-g")
+DIGITS = {"return": 1, "fluctuation": 3}
+#: Paper tables 3-6 (TD3, mean ± std over 5 rounds of the best policies): setting -> task ->
+#: actor -> (return, fluctuation ratio); "clean": tables 3 / 4, "noise": tables 5 / 6.
+PAPER = {
+    "clean": {
+        "cartpole": {"mlp": ("805 ± 0.8", "0.04 ± 0.00"), "lipsnet-l": ("831 ± 0.9", "0.01 ± 0.00"),
+                     "lipsnet-g": ("691 ± 1.0", "0.08 ± 0.00")},
+        "reacher": {"mlp": ("981 ± 10", "2.07 ± 0.60"), "lipsnet-l": ("983 ± 10", "0.01 ± 0.00"),
+                    "lipsnet-g": ("979 ± 11", "0.13 ± 0.24")},
+        "cheetah": {"mlp": ("816 ± 30", "1.08 ± 0.02"), "lipsnet-l": ("822 ± 4", "0.94 ± 0.01"),
+                    "lipsnet-g": ("702 ± 10", "0.92 ± 0.01")},
+        "walker": {"mlp": ("926 ± 12", "1.89 ± 0.02"), "lipsnet-l": ("945 ± 13", "0.93 ± 0.01"),
+                   "lipsnet-g": ("956 ± 20", "1.25 ± 0.02")},
+    },
+    "noise": {
+        "cartpole": {"mlp": ("763 ± 9", "0.58 ± 0.03"), "lipsnet-l": ("823 ± 6", "0.17 ± 0.01"),
+                     "lipsnet-g": ("517 ± 41", "0.75 ± 0.09")},
+        "reacher": {"mlp": ("972 ± 25", "2.41 ± 0.28"), "lipsnet-l": ("978 ± 17", "0.04 ± 0.03"),
+                    "lipsnet-g": ("973 ± 18", "0.04 ± 0.00")},
+        "cheetah": {"mlp": ("813 ± 29", "1.13 ± 0.02"), "lipsnet-l": ("818 ± 11", "1.08 ± 0.01"),
+                    "lipsnet-g": ("680 ± 7", "1.00 ± 0.01")},
+        "walker": {"mlp": ("911 ± 26", "2.02 ± 0.03"), "lipsnet-l": ("929 ± 11", "1.21 ± 0.01"),
+                   "lipsnet-g": ("942 ± 15", "1.68 ± 0.01")},
+    },
+}
+
+
+def setting(train_noise: object) -> str:
+    """``"noise"`` for the grids trained with table 15's noise, ``"clean"`` without noise."""
+    return "clean" if train_noise in (0, 0.0, None) else "noise"
+
+
+def paper_for(env: str, train_noise: object
+              ) -> Callable[[str, float | None], tuple[str, str] | None]:
+    """The paper's cell for (actor, evaluation noise) where the setting is the paper's: trained
+    and evaluated with table 15's noise (``"paper"``, whose :func:`noise_value` is None), or
+    trained and evaluated without noise; None elsewhere."""
+    trained = setting(train_noise)
+    cells = PAPER[trained].get(TASKS.get(env, ""), {})
+
+    def cell(actor: str, noise: float | None) -> tuple[str, str] | None:
+        evaluated = "noise" if noise is None else "clean" if noise == 0 else "other"
+        return cells.get(actor) if evaluated == trained else None
+
+    return cell
+
+
+def report(sweep_dirs: list[Path]) -> str:
+    """The section 4.3 tables of every sweep directory, as Markdown."""
+    lines: list[str] = []
+    for sweep_dir in sweep_dirs:
+        sweep = load(sweep_dir)
+        groups = [g for g in sweep.groups if g.env in TASKS]
+        if not groups:
+            raise ValueError(f"{sweep_dir} has no point on {' or '.join(IDS.values())}")
+        lines += missing_lines(sweep)
+        for group in groups:
+            trained = ("with table 15's noise" if setting(group.train_noise) == "noise"
+                       else "without noise")
+            tables = "5 and 6" if setting(group.train_noise) == "noise" else "3 and 4"
+            lines += [f"### TD3 on {group.env} ({TASKS[group.env]}), trained {trained} "
+                      f"(paper tables {tables})", "", describe(sweep, group), "",
+                      *table(sweep, group, actors=ACTORS,
+                             paper=paper_for(group.env, group.train_noise), digits=DIGITS),
+                      ""]
+    lines += [FOOTNOTE, "", "*Paper: tables 3-6 (TD3, mean ± std over 5 rounds of the best "
+                            "policies); its cells stand beside ours where the setting is the "
+                            "paper's (evaluation noise 'paper' for the grids trained with it, "
+                            "0 for those trained without).*"]
+    return "\n".join(lines) + "\n"
+
+
+def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
+    """Figure 11's layout: per task, each actor's IQM (bars, with the interval) of return and
+    fluctuation ratio under table 15's noise, and the paper's means (black marks)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    cells: dict[tuple[str, str], dict[str, object]] = {}  # (task, actor) -> metric -> summary
+    for sweep_dir in sweep_dirs:
+        sweep = load(sweep_dir)
+        for group in sweep.groups:
+            if group.env not in TASKS or setting(group.train_noise) != "noise":
+                continue
+            for actor in ACTORS:
+                if actor in group.actors:
+                    cells[(TASKS[group.env], actor)] = {
+                        m: sweep.summary(group, actor, "paper", m, best)
+                        for m in ("return", "fluctuation")}
+    tasks = [t for t in IDS if any((t, a) in cells for a in ACTORS)]
+    if not tasks:
+        raise ValueError("no grid trained with table 15's noise among the sweep directories")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+    width = 0.8 / len(ACTORS)
+    for ax, (metric, label) in zip(axes, (("return", "total average return"),
+                                          ("fluctuation", "action fluctuation ratio")),
+                                   strict=True):
+        for j, actor in enumerate(ACTORS):
+            xs = np.arange(len(tasks)) + (j - (len(ACTORS) - 1) / 2) * width
+            for x, task in zip(xs, tasks, strict=True):
+                s = cells.get((task, actor), {}).get(metric)
+                if s is not None:
+                    err = [[s.iqm - s.ci_low], [s.ci_high - s.iqm]] \
+                        if np.isfinite(s.ci_low) else None
+                    ax.bar(x, s.iqm, width, yerr=err, capsize=3, color=f"C{j}",
+                           label=actor if task == tasks[0] else None)
+                paper = PAPER["noise"][task][paper_actor(actor)][metric == "fluctuation"]
+                ax.plot(x, float(paper.split(" ±")[0]), "k_", ms=14, mew=2,
+                        label="paper (mean)" if (j, task) == (0, tasks[0]) else None)
+        ax.set_xticks(np.arange(len(tasks)), tasks)
+        ax.set_ylabel(label)
+        ax.set_title(f"{label}, with noise ({'best' if best else 'final'} policies)")
+    axes[0].legend(fontsize=8)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("table", help="print the paper-format tables of sweep directories")
+    t.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
+    t.add_argument("--out", type=Path, help="write the Markdown here (default: stdout)")
+    f = sub.add_parser("figure", help="figure 11's layout from the grids trained with noise")
+    f.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
+    f.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    f.add_argument("--best", action="store_true", help="the best/ policies, not the final")
+    args = ap.parse_args(argv)
+    try:
+        if args.command == "figure":
+            figure(args.sweep_dirs, args.out, args.best)
+            return 0
+        text = report(args.sweep_dirs)
+    except ValueError as exc:
+        ap.exit(2, f"{ap.prog}: error: {exc}\n")
+    emit(text, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
