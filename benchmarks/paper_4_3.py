@@ -7,6 +7,7 @@ paper::
 
     python benchmarks/paper_4_3.py table runs/sweeps/dmc_reacher_noise runs/sweeps/dmc_reacher_clean
     python benchmarks/paper_4_3.py figure runs/sweeps/dmc_*_noise --out fig11.png
+    python benchmarks/paper_4_3.py landscape MLP_RUN LIPSNET_L_RUN --out fig10.png
 
 ``table`` prints one table per task and training setting: rows = (evaluation noise, actor),
 the final and the best (``best/``) policies, our IQM [95 % CI] and mean ± std over seeds
@@ -17,7 +18,10 @@ grids trained with noise (evaluated with it): per task, each actor's IQM return 
 fluctuation ratio with its interval, beside the paper's means (tables 5 and 6). Scores per
 run: means over its evaluation episodes of the episode return (sum of the 1000 rewards) and
 of the fluctuation ratio (eq. 3, over the first 500 steps on cartpole and reacher, as the
-paper scored them: table 4's note).
+paper scored them: table 4's note). ``landscape`` draws figure 10 for trained reacher runs:
+the first action component ``a_1`` over the first two observations ``x_1, x_2`` (the joint
+angles, over [-pi, pi]: the paper does not give its range) with the others fixed at
+``[0.1, 0.1, 0, 0]``, the paper's probe.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 from agents.analysis.paper_tables import (
     FOOTNOTE,
@@ -120,7 +126,6 @@ def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     cells: dict[tuple[str, str], dict[str, object]] = {}  # (task, actor) -> metric -> summary
     for sweep_dir in sweep_dirs:
@@ -161,6 +166,50 @@ def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
     plt.close(fig)
 
 
+#: Figure 10's probe: the reacher observation [x_1, x_2, 0.1, 0.1, 0, 0].
+LANDSCAPE_REST = (0.1, 0.1, 0.0, 0.0)
+
+
+def landscape_grid(policy: Callable[..., object], n: int = 101, span: float = np.pi
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(x_1, x_2, a_1)`` on an ``n`` x ``n`` grid over [-span, span]^2 (one batched call of
+    the env-unit ``policy``), the other observations at :data:`LANDSCAPE_REST`."""
+    axis = np.linspace(-span, span, n)
+    x1, x2 = np.meshgrid(axis, axis, indexing="ij")
+    obs = np.column_stack([x1.ravel(), x2.ravel(),
+                           np.tile(np.asarray(LANDSCAPE_REST), (x1.size, 1))])
+    actions = np.asarray(policy(obs.astype(np.float32)))
+    return x1, x2, actions[:, 0].reshape(x1.shape)
+
+
+def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> None:
+    """Figure 10's layout: one surface of ``a_1(x_1, x_2)`` per reacher run (its actor named)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.runs.evaluate import load_policy
+
+    loaded = []
+    for run_dir in run_dirs:
+        policy, run = load_policy(run_dir)
+        if run.get("env") != IDS["reacher"]:
+            raise ValueError(f"{run_dir} trained on {run.get('env')}, not {IDS['reacher']}")
+        loaded.append((policy, run))
+    fig = plt.figure(figsize=(5 * len(loaded), 4.2), layout="constrained")
+    for i, (policy, run) in enumerate(loaded):
+        x1, x2, a1 = landscape_grid(policy, n)
+        ax = fig.add_subplot(1, len(loaded), i + 1, projection="3d")
+        ax.plot_surface(x1, x2, a1, cmap="viridis", linewidth=0)
+        ax.set_xlabel("x_1 (rad)")
+        ax.set_ylabel("x_2 (rad)")
+        ax.set_zlabel("a_1 (env units)")
+        ax.set_title(f"{run.get('network') or run.get('actor')}, seed {run.get('seed')}")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -171,8 +220,14 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
     f.add_argument("--out", type=Path, required=True, help="the PNG to write")
     f.add_argument("--best", action="store_true", help="the best/ policies, not the final")
+    g = sub.add_parser("landscape", help="figure 10's layout from trained reacher runs")
+    g.add_argument("run_dirs", type=Path, nargs="+", metavar="RUN_DIR")
+    g.add_argument("--out", type=Path, required=True, help="the PNG to write")
     args = ap.parse_args(argv)
     try:
+        if args.command == "landscape":
+            landscape(args.run_dirs, args.out)
+            return 0
         if args.command == "figure":
             figure(args.sweep_dirs, args.out, args.best)
             return 0

@@ -404,6 +404,38 @@ def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path
         paper_4_3.figure([tmp_path / "clean"], tmp_path / "none.png")
 
 
+def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
+                                                         monkeypatch: Any) -> None:
+    import importlib
+
+    from agents.runs import make_run_config, train_run
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    seen = []
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        seen.append(obs)
+        return np.column_stack([2 * obs[:, 0] - obs[:, 1], obs[:, 2]])
+
+    x1, x2, a1 = paper_4_3.landscape_grid(policy, n=5, span=1.0)
+    assert x1.shape == a1.shape == (5, 5) and x1[0, 0] == x2[0, 0] == -1.0
+    np.testing.assert_allclose(a1, 2 * x1 - x2, atol=1e-6)
+    np.testing.assert_array_equal(seen[0][:, 2:], np.tile([0.1, 0.1, 0, 0], (25, 1))
+                                  .astype(np.float32))
+    runs = {}
+    for name, env in (("reacher", "SmoothGym/ReacherEasy-v0"), ("di", DI)):
+        runs[name] = tmp_path / name
+        train_run(make_run_config({"env": env, "total_steps": 60, "random_steps": 60,
+                                   "learning_starts": 60, "buffer_size": 100,
+                                   "eval_episodes": 0}), runs[name], progress=False,
+                  tensorboard=False)
+    paper_4_3.landscape([runs["reacher"]], tmp_path / "fig10.png", n=9)
+    assert (tmp_path / "fig10.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="not SmoothGym/ReacherEasy-v0"):
+        paper_4_3.landscape([runs["di"]], tmp_path / "no.png")
+
+
 def test_table_scripts_reject_a_directory_without_a_sweep(scripts: Any, tmp_path: Path,
                                                           capsys: Any) -> None:
     paper_4_1, paper_4_2 = scripts
