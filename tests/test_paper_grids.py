@@ -203,7 +203,8 @@ def scripts(monkeypatch: pytest.MonkeyPatch) -> Any:
 
 
 def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
-                    protocol: dict[str, Any], train_noise: float, rng: np.random.Generator,
+                    protocol: dict[str, Any], train_noise: float | str,
+                    rng: np.random.Generator,
                     skip: tuple[str, int] | None = None,
                     variants: dict[str, str] | None = None) -> dict[tuple[str, str, str], list]:
     """A sweep directory as agents.sweep writes it, with random scores; returns them as
@@ -211,7 +212,7 @@ def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
     ``actors`` that are a spec's [grid] variant rows, with the actor each one runs."""
     variants = variants or {}
     points, scores = [], {}
-    labels = [f"{x:g}" for x in protocol["obs_noise"]]
+    labels = [x if isinstance(x, str) else f"{x:g}" for x in protocol["obs_noise"]]
     for actor in actors:
         axis = "variant" if actor in variants else "actor"
         for seed in range(seeds):
@@ -366,6 +367,73 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
     mpc_row = got[("0", "MPC (H=2, noise-free)")]
     assert mpc_row[0] == "3 ep." and mpc_row[2] == \
         f"{np.mean(whole.returns):.4f} ± {np.std(whole.returns):.4f}"
+
+
+def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path,
+                                                                 monkeypatch: Any) -> None:
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    env, actors = "SmoothGym/ReacherEasy-v0", ["mlp", "lipsnet-l", "lipsnet-g"]
+    noisy = synthetic_sweep(tmp_path / "noise", env, actors, 5,
+                            {"episodes": 2, "obs_noise": ["paper", 0], "seed": 1000000},
+                            "paper", np.random.default_rng(2))
+    clean = synthetic_sweep(tmp_path / "clean", env, actors, 5,
+                            {"episodes": 2, "obs_noise": [0], "seed": 1000000}, 0,
+                            np.random.default_rng(3))
+    text = paper_4_3.report([tmp_path / "noise", tmp_path / "clean"])
+    assert "trained with table 15's noise (paper tables 5 and 6)" in text
+    assert "trained without noise (paper tables 3 and 4)" in text
+    noise_rows, clean_rows = (rows(part) for part in text.split("### TD3")[1:3])
+    for actor in actors:
+        ret = noisy[(actor, "paper", "return")]
+        _, low, high = stats.iqm_ci(ret)
+        cells = noise_rows[("paper", actor)]
+        assert cells[:2] == ["5", f"{np.sort(ret)[1:-1].mean():.1f} [{low:.1f}, {high:.1f}]"]
+        assert (cells[3], cells[6]) == paper_4_3.PAPER["noise"]["reacher"][actor]
+        # evaluated without noise after training with it: not a setting of the paper
+        assert (noise_rows[("0", actor)][3], noise_rows[("0", actor)][6]) == ("-", "-")
+        assert clean_rows[("0", actor)][0] == "5" and len(clean[(actor, "0", "return")]) == 5
+        assert (clean_rows[("0", actor)][3], clean_rows[("0", actor)][6]) == \
+            paper_4_3.PAPER["clean"]["reacher"][actor]
+    out = tmp_path / "fig11.png"
+    paper_4_3.figure([tmp_path / "noise", tmp_path / "clean"], out)
+    assert out.stat().st_size > 0
+    with pytest.raises(ValueError, match="trained with table 15's noise"):
+        paper_4_3.figure([tmp_path / "clean"], tmp_path / "none.png")
+
+
+def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
+                                                         monkeypatch: Any) -> None:
+    import importlib
+
+    from agents.runs import make_run_config, train_run
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    seen = []
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        seen.append(obs)
+        return np.column_stack([2 * obs[:, 0] - obs[:, 1], obs[:, 2]])
+
+    x1, x2, a1 = paper_4_3.landscape_grid(policy, n=5, span=1.0)
+    assert x1.shape == a1.shape == (5, 5) and x1[0, 0] == x2[0, 0] == -1.0
+    np.testing.assert_allclose(a1, 2 * x1 - x2, atol=1e-6)
+    np.testing.assert_array_equal(seen[0][:, 2:], np.tile([0.1, 0.1, 0, 0], (25, 1))
+                                  .astype(np.float32))
+    runs = {}
+    for name, env in (("reacher", "SmoothGym/ReacherEasy-v0"), ("di", DI)):
+        runs[name] = tmp_path / name
+        train_run(make_run_config({"env": env, "total_steps": 60, "random_steps": 60,
+                                   "learning_starts": 60, "buffer_size": 100,
+                                   "eval_episodes": 0}), runs[name], progress=False,
+                  tensorboard=False)
+    paper_4_3.landscape([runs["reacher"]], tmp_path / "fig10.png", n=9)
+    assert (tmp_path / "fig10.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="not SmoothGym/ReacherEasy-v0"):
+        paper_4_3.landscape([runs["di"]], tmp_path / "no.png")
 
 
 def test_table_scripts_reject_a_directory_without_a_sweep(scripts: Any, tmp_path: Path,

@@ -69,9 +69,6 @@ def check_population(configs: Sequence[RunConfig]) -> None:
     if first.algo not in POPULATIONS:
         raise PopulationError(f"populations train {', '.join(sorted(POPULATIONS))} runs; "
                               f"--algo {first.algo} trains one run per process")
-    if "mlp-sn" in (first.actor, *(m.name for m in first.methods)):
-        raise PopulationError("mlp-sn cannot be batched yet: torch's spectral-norm "
-                              "parametrisation does not run under torch.func.vmap")
     fields = member_fields(first.algo)
     skip = {"seed", "algo_config", first.algo}
     mine = {k: v for k, v in identity(first).items() if k not in skip}
