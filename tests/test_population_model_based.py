@@ -1,8 +1,8 @@
 """Populations of the model-based agents (agents.algorithms.model_based_population): N INFADP or
 SPIL runs trained as one batched computation are N independent runs. A population of one is
-the single run bit for bit, a member does not depend on the others (their seeds, rates,
-schedules, noise, multiplier gains), a population reproduces itself and resumes exactly after
-a kill, and the run level and the sweeps train INFADP and SPIL populations."""
+the single run bit for bit (MLP-SN: to rounding), a member does not depend on the others (their
+seeds, rates, schedules, noise, multiplier gains), a population reproduces itself and resumes
+exactly after a kill, and the run level and the sweeps train INFADP and SPIL populations."""
 
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ def test_the_unclipped_rollout_is_the_single_runs() -> None:
     assert bool((single.actor.env_action(obs, clip=False).abs() > 0.4).any())
 
 
-@pytest.mark.parametrize(("make", "actor"), [(infadp, "lipsnet-l-env"), (spil, "lipsnet-g-env")])
+@pytest.mark.parametrize(("make", "actor"), [(infadp, "lipsnet-l-env"), (spil, "mlp")])
 def test_a_member_does_not_depend_on_the_others(make: Any, actor: str) -> None:
     """Changing member 1's seed, rates, schedule, noise (and SPIL's multiplier gains) leaves
     member 0 unchanged over 200 updates, bit for bit; the same population reproduces itself."""
@@ -116,6 +116,27 @@ def test_a_member_does_not_depend_on_the_others(make: Any, actor: str) -> None:
     assert a.members[0].training_scalars() == b.members[0].training_scalars()
     assert not same(state(a.members[1]), state(b.members[1]))
     assert all(same(state(x), state(y)) for x, y in zip(a.members, again.members, strict=True))
+
+
+def test_an_mlp_sn_member_is_its_single_run_to_rounding() -> None:
+    """MLP-SN: each member's spectral norm runs its own power iteration, member by member
+    (:class:`~agents.algorithms.population.StackedActor`); the stacked weights' gradients round
+    differently from the single run's, within 1e-6 after 1000 updates; a member still does
+    not depend on the others, bit for bit."""
+    config = {"gradient_steps": 8}
+    single = infadp([5], "mlp-sn", **config)[0].learn(1064)
+    member = INFADPPopulation(infadp([5], "mlp-sn", **config)).learn(1064).members[0]
+    assert member.n_updates == single.n_updates >= 1000
+    spectral = [*single.actor.buffers()], [*member.actor.buffers()]  # the power iteration's
+    for x, y in zip(state(single) + spectral[0], state(member) + spectral[1], strict=True):
+        torch.testing.assert_close(x, y, rtol=0, atol=1e-6)
+    a = INFADPPopulation([*infadp([3], "mlp-sn", **config), *infadp([4], "mlp-sn", **config)])
+    b = INFADPPopulation([*infadp([3], "mlp-sn", **config),
+                          *infadp([9], "mlp-sn", **config, actor_lr=1e-3)])
+    for pop in (a, b):
+        pop.learn(112)  # 56 updates
+    assert same(state(a.members[0]) + [*a.members[0].actor.buffers()],
+                state(b.members[0]) + [*b.members[0].actor.buffers()])
 
 
 def test_each_member_follows_its_own_rate_schedule() -> None:
@@ -153,8 +174,6 @@ def test_members_that_cannot_share_a_population_are_named() -> None:
         check_population(_configs("infadp", DI, {}, {"prediction_steps": 2}))
     with pytest.raises(PopulationError, match="indicator_tau"):
         check_population(_configs("spil", VEHICLE, {}, {"indicator_tau": 0.1}))
-    with pytest.raises(PopulationError, match="mlp-sn cannot be batched"):
-        check_population(_configs("infadp", DI, {"actor": "mlp-sn"}))
     with pytest.raises(PopulationError, match="--algo sac trains one run per process"):
         check_population(_configs("sac", DI, {}))
 
@@ -197,7 +216,7 @@ def _spil_script(root: Path, total: int) -> str:
         "from agents.runs.population import train_population\n"
         "torch.set_num_threads(1)\n"
         f"configs = [make_run_config({{'env': '{VEHICLE}', 'algo': 'spil', "
-        f"'actor': 'lipsnet-l-env', 'seed': s, 'kp': 40.0 + 10 * s, 'total_steps': {total}, "
+        f"'actor': 'lipsnet-g-env', 'seed': s, 'kp': 40.0 + 10 * s, 'total_steps': {total}, "
         f"'learning_starts': 64, 'buffer_size': 2000, 'checkpoint_every': 100, "
         f"'eval_episodes': 0, 'prediction_steps': 2, 'lr_schedule': 'linear', "
         f"'actor_hidden': [16, 16], 'critic_hidden': [16, 16]}}) for s in (0, 1, 2)]\n"

@@ -17,11 +17,11 @@ random streams, networks initialised from its seed), and train them in lockstep:
   :meth:`~agents.algorithms.model_based.ModelBasedAgent.rollout` (the rewards, the done mask
   and the constraints are that code's); the actor inside it is the stacked actor under
   ``torch.func.vmap`` (:class:`~agents.algorithms.population.StackedActor`, LipsNet's penalty
-  as a loss term per actor call, as its hook adds one per call in a single run); V and V' are
-  one batched matrix product per layer (:class:`StackedMLP`, which maps the ``mlp`` actor
-  too, at a fraction of ``vmap``'s per-call cost). Each loss is computed per member and the
-  members' losses are **summed** (never averaged), so each member's gradient is its own
-  loss's; Adam on the stacks is N independent Adams with each member's own rates
+  as a loss term per actor call, as its hook adds one per call in a single run; the ``mlp``
+  actor as one batched matrix product per layer); V and V' are stacked the same way (plain
+  MLPs: batched matrix products). Each loss is computed per member and the members' losses
+  are **summed** (never averaged), so each member's gradient is its own loss's; Adam on the
+  stacks is N independent Adams with each member's own rates
   (:class:`~agents.algorithms.population.MemberAdam`), which follow each member's
   learning-rate schedule; V' moves by one Polyak step for all;
 * SPIL: each member measures its own ``p_hat`` and steps its own multiplier
@@ -44,7 +44,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
-from torch import nn
 
 from agents.algorithms.infadp import INFADP
 from agents.algorithms.model_based import EnvUnitLipsNet, ModelBasedAgent, Rollout
@@ -52,7 +51,7 @@ from agents.algorithms.population import MemberAdam, PopulationError, Stacked, S
 from agents.algorithms.spil import SPIL, smooth_indicator
 from agents.utils import polyak_update
 
-__all__ = ["INFADPPopulation", "ModelBasedPopulation", "SPILPopulation", "StackedMLP"]
+__all__ = ["INFADPPopulation", "ModelBasedPopulation", "SPILPopulation"]
 
 #: Config fields of INFADP and SPIL that may differ between the members of one population: the
 #: rates and their schedule, and the exploration noise (everything else must be the same).
@@ -64,49 +63,6 @@ SPIL_MEMBER_FIELDS = MODEL_BASED_MEMBER_FIELDS | {
     "separation_high", "integral_max", "multiplier_max"}
 
 Tensor = torch.Tensor
-
-
-#: the activations :class:`StackedMLP` applies between (and after) its layers: elementwise and
-#: without parameters, so that the module itself maps a stacked batch
-MLP_ACTIVATIONS = (nn.ReLU, nn.Tanh)
-
-
-class StackedMLP:
-    """The members' MLPs (an ``nn.Sequential`` of ``Linear`` layers and :data:`MLP_ACTIVATIONS`:
-    the value nets of :func:`~agents.algorithms.model_based.value_network`, the ``mlp``
-    actor) as one batched matrix product per layer, ``(N, B, in) -> (N, B, out)``: the
-    arithmetic of ``nn.Linear`` per member, without the per-call cost of ``vmap`` (as
-    :func:`agents.networks.critics.stacked_twin_q` does for TD3's critics)."""
-
-    def __init__(self, stacked: Stacked, template: nn.Module) -> None:
-        if not self.fits(template):
-            raise PopulationError(f"StackedMLP takes Linear layers and {MLP_ACTIVATIONS}, got "
-                                  f"{template}")
-        self.stacked = stacked
-        self.layers: list[tuple[str, str] | nn.Module] = [
-            (f"{i}.weight", f"{i}.bias") if isinstance(m, nn.Linear) else m
-            for i, m in enumerate(template)]
-
-    @staticmethod
-    def fits(module: nn.Module) -> bool:
-        """Whether ``module`` is such an MLP (with biases)."""
-        return isinstance(module, nn.Sequential) and len(module) > 0 and all(
-            (isinstance(m, nn.Linear) and m.bias is not None) or type(m) in MLP_ACTIVATIONS
-            for m in module)
-
-    def take_penalties(self) -> None:
-        """No Lipschitz penalty (the interface of StackedActor's)."""
-        return None
-
-    def __call__(self, x: Tensor) -> Tensor:
-        p = self.stacked.params
-        for layer in self.layers:
-            if isinstance(layer, tuple):
-                w, b = layer
-                x = torch.baddbmm(p[b].unsqueeze(1), x, p[w].transpose(1, 2))
-            else:
-                x = layer(x)
-        return x
 
 
 class _Unclipped(EnvUnitLipsNet):
@@ -193,16 +149,15 @@ class ModelBasedPopulation:
         self.actor_stack = Stacked([m.actor for m in self.members])
         self.value_stack = Stacked([m.value for m in self.members])
         self.value_target_stack = Stacked([m.value_target for m in self.members])
-        self.actor: StackedActor | StackedMLP = (
-            StackedMLP(self.actor_stack, first.actor) if StackedMLP.fits(first.actor)
-            else StackedActor(self.actor_stack, first.actor))
+        self.actor = StackedActor(self.actor_stack, first.actor)
         # what the rollouts call: the same actors, unclipped where the single run's are
-        self.rollout_actor: StackedActor | StackedMLP = self.actor
+        self.rollout_actor = self.actor
         if not self.config.rollout_clip and isinstance(first.actor, EnvUnitLipsNet):
             unclipped = _Unclipped(first.actor.net, first.act_dim)  # (StackedActor copies it)
             self.rollout_actor = StackedActor(self.actor_stack, unclipped)
-        self.value = StackedMLP(self.value_stack, first.value)
-        self.value_target = StackedMLP(self.value_target_stack, first.value_target)
+        # (StackedActor maps any network; a plain MLP such as V as batched matrix products)
+        self.value = StackedActor(self.value_stack, first.value)
+        self.value_target = StackedActor(self.value_target_stack, first.value_target)
         self.actor_opt = MemberAdam(self._groups("actor", "actor_opt", self.actor_stack))
         self.critic_opt = MemberAdam(self._groups("value", "critic_opt", self.value_stack))
         self._optimizers = ((self.actor_opt, [m.actor_opt for m in self.members]),
@@ -261,7 +216,7 @@ class ModelBasedPopulation:
 
     def _train_mode(self, mode: bool) -> None:
         for actor in {id(a): a for a in (self.actor, self.rollout_actor)}.values():
-            if isinstance(actor, StackedActor) and actor.base.training != mode:
+            if actor.base.training != mode:
                 actor.train(mode)
 
     def _act(self) -> np.ndarray:
