@@ -95,6 +95,21 @@ def test_the_unclipped_rollout_is_the_single_runs() -> None:
     assert bool((single.actor.env_action(obs, clip=False).abs() > 0.4).any())
 
 
+def test_an_env_unit_lipsnet_keeps_its_penalty_in_a_td3_population() -> None:
+    """The -env LipsNets give their penalty as a loss term (forward_and_penalty): under vmap
+    their gradient hook would not fire, and a population would train without the penalty."""
+    from agents import TD3, TD3Config
+    from agents.algorithms.population import TD3Population
+
+    cfg = TD3Config(random_steps=150, learning_starts=150, buffer_size=2000)
+
+    def make() -> TD3:
+        return TD3(make_env(DI), "lipsnet-l-env", HIDDEN, cfg, seed=5)
+
+    single, pop = make().learn(250), TD3Population([make()]).learn(250)
+    assert same([*single.actor.parameters()], [*pop.members[0].actor.parameters()])
+
+
 @pytest.mark.parametrize(("make", "actor"), [(infadp, "lipsnet-l-env"), (spil, "mlp")])
 def test_a_member_does_not_depend_on_the_others(make: Any, actor: str) -> None:
     """Changing member 1's seed, rates, schedule, noise (and SPIL's multiplier gains) leaves

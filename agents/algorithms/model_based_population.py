@@ -51,7 +51,8 @@ from agents.algorithms.population import MemberAdam, PopulationError, Stacked, S
 from agents.algorithms.spil import SPIL, smooth_indicator
 from agents.utils import polyak_update
 
-__all__ = ["INFADPPopulation", "ModelBasedPopulation", "SPILPopulation"]
+__all__ = ["INFADPPopulation", "ModelBasedPopulation", "SPILPopulation", "stack_adam_states",
+           "unstack_adam_states"]
 
 #: Config fields of INFADP and SPIL that may differ between the members of one population: the
 #: rates and their schedule, and the exploration noise (everything else must be the same).
