@@ -96,12 +96,12 @@ def wall_time(task_seconds: Sequence[float], workers: int) -> float:
     task when it is free.
 
         >>> wall_time([3, 1, 1, 1], 2), wall_time([2, 2, 2], 2)
-        (3, 4)
+        (3.0, 4.0)
     """
     free = [0.0] * max(1, min(workers, len(task_seconds)))
     for seconds in task_seconds:
         heapq.heappush(free, heapq.heappop(free) + seconds)
-    return max(free, default=0)
+    return max(free, default=0.0)
 
 
 def _kind(point: Point) -> str:
