@@ -24,11 +24,15 @@ from typing import Any
 import numpy as np
 
 from agents.analysis import stats
+from agents.analysis.colors import Style, styles
 
-__all__ = ["SOURCES", "RunGroup", "band", "draw_curves", "find_runs", "group_runs",
-           "learning_curves", "moving_mean", "plot_runs", "run_label"]
+__all__ = ["AXIS_LABELS", "SOURCES", "RunGroup", "band", "draw_curves", "find_runs",
+           "group_runs", "learning_curves", "moving_mean", "plot_runs", "run_label"]
 
 METRICS = ("return", "fluctuation")
+#: Axis labels of the metrics (a return is a sum of rewards; the fluctuation ratio, paper eq.
+#: 3, has no unit).
+AXIS_LABELS = {"return": "return", "fluctuation": "action fluctuation ratio"}
 #: source -> (file, {metric: column}, what its points are)
 SOURCES = {
     "train": ("progress.csv", {"return": "return", "fluctuation": "fluctuation"},
@@ -104,24 +108,28 @@ def band(per_seed: np.ndarray, *, confidence: float) -> tuple[np.ndarray, ...]:
 
 
 def draw_curves(axes: Sequence[Any], curves: Mapping[str, Curves | None],
-                colors: Mapping[str, str], *, confidence: float, source: str = "train") -> bool:
+                style: Mapping[str, Style] | None = None, *, confidence: float,
+                source: str = "train") -> bool:
     """Draw each label's IQM curve and CI band on ``axes`` (return, fluctuation); False if
-    there was nothing to draw."""
+    there was nothing to draw. ``style``: each label's :class:`~agents.analysis.colors.Style`
+    (default: :func:`~agents.analysis.colors.styles` of the labels)."""
+    style = styles(curves) if style is None else style
     drawn = False
     for label, c in curves.items():
         if c is None:
             continue
         grid, per_seed = c
         n = per_seed["return"].shape[0]
+        s = style[label]
         for ax, metric in zip(axes, METRICS, strict=True):
             mid, lo, hi = band(per_seed[metric], confidence=confidence)
-            ax.plot(grid, mid, color=colors[label], label=f"{label} (n={n})")
-            ax.fill_between(grid, lo, hi, color=colors[label], alpha=0.2)
+            ax.plot(grid, mid, color=s.color, ls=s.linestyle, label=f"{label} (n={n})")
+            ax.fill_between(grid, lo, hi, color=s.color, alpha=0.2)
         drawn = True
     what = "training episode" if source == "train" else "evaluation"
     for ax, metric in zip(axes, METRICS, strict=True):
-        ax.set_xlabel("env step")
-        ax.set_ylabel(f"{what} {metric}")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"{what} {AXIS_LABELS[metric]}")
         ax.grid(alpha=0.3)
     if drawn:
         axes[0].legend(fontsize=7)
@@ -201,19 +209,18 @@ def plot_runs(groups: Sequence[RunGroup], out: str | Path, *, source: str = "tra
         name = SOURCES[source][0]
         hint = " (runs write it with --eval-every N)" if source == "eval" else ""
         raise ValueError(f"no run has rows in {name}{hint}")
-    labels = list(dict.fromkeys(g.label for g in groups))
-    colors = {label: f"C{i % 10}" for i, label in enumerate(labels)}
-    fig, axes = plt.subplots(len(envs), 2, figsize=(10, 3.8 * len(envs)), squeeze=False)
+    style = styles(g.label for g in groups)  # the same style per label in every env's row
+    fig, axes = plt.subplots(len(envs), 2, figsize=(10, 3.8 * len(envs)), squeeze=False,
+                             layout="constrained")
     for row, env in zip(axes, envs, strict=True):
         draw_curves(row, {g.label: curves[(g.env, g.label)] for g in groups if g.env == env},
-                    colors, confidence=confidence, source=source)
+                    style, confidence=confidence, source=source)
         row[0].set_title(env.split("/")[-1], loc="left", fontsize=9)
     smoothing = f", moving mean of {window} episodes" if source == "train" else ""
     fig.suptitle(f"{SOURCES[source][2]}{smoothing}: IQM over runs, "
                  f"{confidence * 100:g} % bootstrap band")
-    fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out

@@ -41,7 +41,9 @@ from typing import Any
 import numpy as np
 
 from agents.analysis import stats
+from agents.analysis.colors import styles
 from agents.analysis.curves import (  # noqa: F401  (band, moving_mean: their former home)
+    AXIS_LABELS,
     band,
     draw_curves,
     learning_curves,
@@ -54,6 +56,8 @@ METRICS = ("return", "fluctuation")
 HIGHER_IS_BETTER = {"return": True, "fluctuation": False}
 METRIC_TITLES = {"return": "Return (higher is better)",
                  "fluctuation": "Action fluctuation ratio (lower is smoother)"}
+#: The x axis of a noise sweep: a level ``a`` is U(-a, a) on every observation dimension.
+NOISE_LABEL = "evaluation observation noise a: U(-a, a) per dimension (in its units)"
 
 
 @dataclass
@@ -411,7 +415,7 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
     plt = _plt()
     fig_dir.mkdir(parents=True, exist_ok=True)
     by = {(s["env"], s["noise"], s["method"], s["metric"]): s for s in numbers["summaries"]}
-    colors = {r: f"C{i % 10}" for i, r in enumerate(data.rows)}
+    style = styles(data.rows)  # one colour per actor / method in every figure (colors.py)
     out: dict[str, list[Path]] = {"pareto": [], "noise": [], "learning": [], "eval": []}
     conf = f"{numbers['confidence'] * 100:g} %"
     for env in data.envs:
@@ -419,7 +423,8 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
         if not levels:
             continue
         slug = "".join(c if c.isalnum() or c in "-." else "-" for c in _short(env))
-        fig, axes = plt.subplots(1, len(levels), figsize=(4.2 * len(levels), 3.8), squeeze=False)
+        fig, axes = plt.subplots(1, len(levels), figsize=(4.2 * len(levels), 3.8), squeeze=False,
+                                 layout="constrained")
         for ax, noise in zip(axes[0], levels, strict=True):
             pts, names = [], []
             for r in data.rows:
@@ -428,30 +433,29 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
                 if ret is None or flu is None:
                     continue
                 ax.errorbar(flu["iqm"], ret["iqm"], xerr=np.array(_err(flu))[:, None],
-                            yerr=np.array(_err(ret))[:, None], fmt="o", capsize=3,
-                            color=colors[r], label=r)
+                            yerr=np.array(_err(ret))[:, None], fmt=style[r].marker, capsize=3,
+                            color=style[r].color, label=r)
                 pts.append((flu["iqm"], ret["iqm"]))
                 names.append(r)
             front = pareto_front(pts)
             if len(front) > 1:
-                ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1,
-                        alpha=0.6, label="Pareto front")
+                ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], ":",
+                        color="0.4", lw=1.2, label="Pareto front")
             ax.set_title(f"noise {noise}")
-            ax.set_xlabel("action fluctuation ratio (IQM)")
+            ax.set_xlabel(AXIS_LABELS["fluctuation"] + " (IQM)")
             ax.grid(alpha=0.3)
-        axes[0][0].set_ylabel("return (IQM)")
+        axes[0][0].set_ylabel(AXIS_LABELS["return"] + " (IQM)")
         axes[0][-1].legend(fontsize=7)
         fig.suptitle(f"{_short(env)}: IQM over seeds, {conf} bootstrap CI whiskers "
                      f"(the range below {stats.MIN_CI_N} seeds)")
-        fig.tight_layout()
         path = fig_dir / f"pareto_{slug}.png"
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
         out["pareto"].append(path)
 
         if len(levels) > 1:
             x, numeric = _noise_x(levels)
-            fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+            fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
             for ax, metric in zip(axes, METRICS, strict=True):
                 for r in data.rows:
                     ss = [by.get((env, n, r, metric)) for n in levels]
@@ -460,22 +464,22 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
                     if not ss:
                         continue
                     y = np.array([s["iqm"] for s in ss])
-                    ax.plot(xs, y, "o-", color=colors[r], label=r)
+                    ax.plot(xs, y, color=style[r].color, ls=style[r].linestyle,
+                            marker=style[r].marker, label=r)
                     lo = np.array([s["ci_low"] for s in ss])
                     hi = np.array([s["ci_high"] for s in ss])
                     if np.all(np.isfinite(lo)):
-                        ax.fill_between(xs, lo, hi, color=colors[r], alpha=0.2)
-                ax.set_ylabel(f"{metric} (IQM)")
-                ax.set_xlabel("evaluation observation noise s, U(-s, s)")
+                        ax.fill_between(xs, lo, hi, color=style[r].color, alpha=0.2)
+                ax.set_ylabel(AXIS_LABELS[metric] + " (IQM)")
+                ax.set_xlabel(NOISE_LABEL)
                 if not numeric:
                     ax.set_xticks(x, levels)
                 ax.grid(alpha=0.3)
             axes[1].legend(fontsize=7)
             fig.suptitle(f"{_short(env)}: IQM over seeds, {conf} bootstrap CI bands (the "
                          f"range below {stats.MIN_CI_N} seeds)")
-            fig.tight_layout()
             path = fig_dir / f"noise_{slug}.png"
-            fig.savefig(path, dpi=110)
+            fig.savefig(path, dpi=110, bbox_inches="tight")
             plt.close(fig)
             out["noise"].append(path)
 
@@ -484,15 +488,14 @@ def draw_figures(data: SweepData, numbers: dict[str, Any], fig_dir: Path) -> dic
                       for r in data.rows}
             if all(c is None for c in curves.values()):
                 continue
-            fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-            draw_curves(axes, curves, colors, confidence=numbers["confidence"], source=source)
+            fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+            draw_curves(axes, curves, style, confidence=numbers["confidence"], source=source)
             what = "training episodes (moving mean of 10)" if source == "train" else \
                 "periodic evaluations (eval.csv)"
             fig.suptitle(f"{_short(env)}: {what}, IQM over seeds, {conf} bootstrap band "
                          f"(about the range below {stats.MIN_CI_N} seeds)")
-            fig.tight_layout()
             path = fig_dir / f"{key}_{slug}.png"
-            fig.savefig(path, dpi=110)
+            fig.savefig(path, dpi=110, bbox_inches="tight")
             plt.close(fig)
             out[key].append(path)
     return out
