@@ -265,11 +265,17 @@ def plot_runs(paths: list[str], figure: str, bar: float = 1.05) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for _, run, i in read_runs(paths):
+    from agents.analysis.colors import LINESTYLES, MARKERS, color_of, shades
+
+    runs = read_runs(paths)
+    seeds = sorted({run["seed"] for _, run, _ in runs})
+    colors = dict(zip(seeds, shades(color_of("mlp"), len(seeds)), strict=True))  # MLP's seeds
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
+    for _, run, i in runs:
         steps = [h["step"] for h in run["history"]]
-        ax.plot(steps, [h["ratio"] - 1 for h in run["history"]], marker="o", ms=3,
-                ls=("-", "--", ":", "-.")[(i - 1) % 4], color=f"C{run['seed'] % 10}",
+        ax.plot(steps, [h["ratio"] - 1 for h in run["history"]], ms=3,
+                marker=MARKERS[seeds.index(run["seed"]) % len(MARKERS)],
+                ls=LINESTYLES[(i - 1) % len(LINESTYLES)], color=colors[run["seed"]],
                 label=f"setting {i}, seed {run['seed']}")
     ax.axhline(bar - 1, color="k", lw=0.8, label=f"the bar: {100 * (bar - 1):.0f} % above LQR")
     low = min(min(line.get_ydata()) for line in ax.get_lines())
@@ -282,9 +288,8 @@ def plot_runs(paths: list[str], figure: str, bar: float = 1.05) -> None:
     ax.set_ylabel("INFADP cost / LQR cost - 1")
     ax.set_title("INFADP (MLP) vs LQR, SmoothGym/DoubleIntegrator-v0, 20 starts")
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
     Path(figure).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(figure, dpi=120)
+    fig.savefig(figure, dpi=120, bbox_inches="tight")
     print(f"figure: {figure}")
 
 

@@ -111,19 +111,23 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for seed, (steps, rets) in curves.items():
-        ax.plot(steps, rets, marker="o", ms=3, label=f"TD3-MLP, seed {seed}")
-    ax.axhline(lqr_curve.return_mean, color="k", ls="--", label="LQR optimum (a = -Kx)")
+    from agents.analysis.colors import MARKERS, REFERENCE_COLOR, color_of, shades
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
+    colors = shades(color_of("mlp"), len(curves))  # seeds of one actor: shades of its colour
+    for k, (seed, (steps, rets)) in enumerate(curves.items()):
+        ax.plot(steps, rets, color=colors[k], marker=MARKERS[k % len(MARKERS)], ms=3,
+                label=f"TD3-MLP, seed {seed}")
+    ax.axhline(lqr_curve.return_mean, color=REFERENCE_COLOR, ls="--",
+               label="LQR optimum (a = -Kx)")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("evaluation return (5 episodes)")
     ax.set_ylim(bottom=max(min(min(r) for _, r in curves.values()), 3 * lqr_curve.return_mean))
     ax.set_title("TD3 on SmoothGym/DoubleIntegrator-v0")
     ax.axvline(args.random_steps, color="grey", lw=0.8, ls=":")
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
     args.figure.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.figure, dpi=120)
+    fig.savefig(args.figure, dpi=120, bbox_inches="tight")
     print(f"figure: {args.figure}")
     return 0 if ok else 1
 

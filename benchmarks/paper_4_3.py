@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.analysis.colors import color_of
 from agents.analysis.paper_tables import (
     FOOTNOTE,
     describe,
@@ -153,7 +154,7 @@ def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
                 if s is not None:
                     err = [[s.iqm - s.ci_low], [s.ci_high - s.iqm]] \
                         if np.isfinite(s.ci_low) else None
-                    ax.bar(x, s.iqm, width, yerr=err, capsize=3, color=f"C{j}",
+                    ax.bar(x, s.iqm, width, yerr=err, capsize=3, color=color_of(actor),
                            label=actor if task == tasks[0] else None)
                 paper = PAPER["noise"][task][paper_actor(actor)][metric == "fluctuation"]
                 ax.plot(x, float(paper.split(" ±")[0]), "k_", ms=14, mew=2,
@@ -162,7 +163,7 @@ def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
         ax.set_ylabel(label)
         ax.set_title(f"{label}, with noise ({'best' if best else 'final'} policies)")
     axes[0].legend(fontsize=8)
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -204,9 +205,9 @@ def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> None:
         ax.plot_surface(x1, x2, a1, cmap="viridis", linewidth=0)
         ax.set_xlabel("x_1 (rad)")
         ax.set_ylabel("x_2 (rad)")
-        ax.set_zlabel("a_1 (env units)")
+        ax.set_zlabel("a_1: shoulder command (no unit, [-1, 1])")
         ax.set_title(f"{run.get('network') or run.get('actor')}, seed {run.get('seed')}")
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -3,6 +3,7 @@
     python benchmarks/paper_figures.py fig2 --mlp runs/di-mlp --lipsnet runs/di-lipsnet-l
     python benchmarks/paper_figures.py fig14 runs/sweeps/vehicle --mpc runs/paper42/sine__mpc.json
     python benchmarks/paper_figures.py trajectory --run runs/sine-mlp --run runs/sine-l --mpc
+    python benchmarks/paper_figures.py redraw docs/figures/paper42_full/*.npz --out DIR
 
 Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) under ``--out``
 (default ``docs/figures/``):
@@ -29,6 +30,10 @@ Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) unde
   ``--noise`` (0.002, figures 6/7); MPC (``--mpc``) from the true state, noise-free. Panels:
   the reference path and each path (x = u t against y), the steering command, and the
   constraint ``|delta_rho| - 0.1`` (feasible where <= 0) over time.
+
+``redraw`` draws figures again from their ``.npz`` alone (no runs needed). The figures are in
+the paper's layouts; their titles claim the paper's setting only where ``--setting`` says so
+(figure 14), and every actor has its one colour (``agents.analysis.colors``).
 
 Every number comes from a small function returning arrays (:func:`noisy_rollouts`,
 :func:`action_band`, :func:`k_map`, :func:`trends`, :func:`run_trajectory`); the drawing
@@ -58,13 +63,13 @@ from agents.analysis.paper_figures import (
     draw_fig14,
     draw_trajectory,
     fig2_data,
-    k_scale,
     level_labels,
     load_mpc_reference,
     load_results,
     load_run,
     mpc_controller,
     policy_controller,
+    redraw,
     run_trajectory,
     trends,
 )
@@ -141,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     f14.add_argument("--confidence", type=float, default=0.95)
     f14.add_argument("--resamples", type=int, default=2000)
     f14.add_argument("--bootstrap-seed", type=int, default=0)
+    f14.add_argument("--setting", default=None, metavar="TEXT",
+                     help="what the runs are, for the title (e.g. \"pilot, 6 000 "
+                          "iterations\"); without it the title names only the paper's layout")
     common(f14)
 
     tr = sub.add_parser("trajectory", help="one episode's path and steering (figures 6/7)")
@@ -159,6 +167,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=_positive_int, default=None,
                     help="steps (default: the episode, 200)")
     common(tr)
+
+    rd = sub.add_parser("redraw", help="draw figures again from their .npz arrays")
+    rd.add_argument("npz", type=Path, nargs="+", help="fig2_*, fig14_* or trajectory_*.npz")
+    rd.add_argument("--setting", default=None, metavar="TEXT",
+                    help="figure 14: the title's setting (default: the one the file keeps)")
+    rd.add_argument("--noise", type=_real(0.0), default=FIG67_NOISE,
+                    help="trajectory: the policies' noise, for files that do not keep it")
+    rd.add_argument("--seed", type=int, default=EVAL_SEED,
+                    help="trajectory: the episode's reset seed, for files that do not keep it")
+    common(rd)
     return p
 
 
@@ -190,8 +208,7 @@ def cmd_fig2(args: argparse.Namespace) -> list[Path]:
     d = fig2_data(mlp, lips, start=args.start, noise=args.noise, rollouts=args.rollouts,
                   seed=args.seed, steps=args.steps, half_width=args.half_width,
                   grid=args.grid)
-    return [draw_fig2(d, args.out, labels=(mlp_run["actor"], lips_run["actor"]),
-                      k_units=k_scale(lips)[1])]
+    return [draw_fig2(d, args.out, labels=(mlp_run["actor"], lips_run["actor"]))]
 
 
 def cmd_fig14(args: argparse.Namespace) -> list[Path]:
@@ -224,7 +241,7 @@ def cmd_fig14(args: argparse.Namespace) -> list[Path]:
             lines = {m: {r: by_row[r] for r in args.rows if r in by_row}
                      for m, by_row in lines.items()}
         paths.append(draw_fig14(env, lines, args.out, mpc=mpc.get(env),
-                                confidence=args.confidence))
+                                confidence=args.confidence, setting=args.setting))
     return paths
 
 
@@ -256,13 +273,27 @@ def cmd_trajectory(args: argparse.Namespace) -> list[Path]:
     return [draw_trajectory(env_id, trajs, args.out, noise=args.noise, seed=args.seed)]
 
 
+def cmd_redraw(args: argparse.Namespace) -> list[Path]:
+    missing = [str(p) for p in args.npz if not p.is_file()]
+    if missing:
+        raise ValueError(f"no such file: {', '.join(missing)}")
+    other = [str(p) for p in args.npz if p.suffix != ".npz"
+             or p.stem.partition("_")[0] not in ("fig2", "fig14", "trajectory")]
+    if other:
+        raise ValueError(f"not the arrays of a figure (fig2_*, fig14_*, trajectory_*.npz): "
+                         f"{', '.join(other)}")
+    return [redraw(p, args.out, setting=args.setting, noise=args.noise, seed=args.seed)
+            for p in args.npz]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     from agents.runs.files import check_output_dir
 
-    commands = {"fig2": cmd_fig2, "fig14": cmd_fig14, "trajectory": cmd_trajectory}
+    commands = {"fig2": cmd_fig2, "fig14": cmd_fig14, "trajectory": cmd_trajectory,
+                "redraw": cmd_redraw}
     try:
         check_output_dir(args.out, "--out")
         paths = commands[args.command](args)

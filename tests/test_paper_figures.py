@@ -255,7 +255,8 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     assert cli.main(["fig14", str(sweep), "--rows", "lipsnet-l", "--resamples", "200",
                     "--out", str(tmp_path / "one")]) == 0
     one = np.load(tmp_path / "one" / "fig14_VehicleSine-v0.npz")
-    assert {k.split("__")[1] for k in one.files} == {"lipsnet-l"}
+    assert {k.split("__")[1] for k in one.files if k.count("__") == 2} == {"lipsnet-l"}
+    assert str(one["env"]) == "SmoothGym/VehicleSine-v0" and float(one["confidence"]) == 0.95
     with pytest.raises(SystemExit):
         cli.main(["fig14", str(sweep), "--rows", "nope", "--out", str(out)])
     assert "--rows ['nope']: not rows of the sweep" in capsys.readouterr().err
@@ -265,6 +266,32 @@ def test_fig14_cli_draws_one_figure_per_task(tmp_path: Path,
     with pytest.raises(SystemExit):
         cli.main(["fig14", str(sweep), "--levels", "0.3", "--out", str(out)])
     assert "no env evaluated at the levels" in capsys.readouterr().err
+
+
+def test_fig14_redraws_from_its_arrays_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib", reason="figures need matplotlib (the report extra)")
+    sweep = make_sweep(tmp_path / "sweep")
+    mpc = mpc_file(tmp_path / "sine__mpc.json", "sine", [-0.0595], [0.0027])
+    assert cli.main(["fig14", str(sweep), "--mpc", str(mpc), "--resamples", "200", "--out",
+                     str(tmp_path / "a")]) == 0
+    figures: list = []
+    monkeypatch.setattr(pf._plt(), "close", figures.append)  # keep the figure to read it
+    assert cli.main(["redraw", str(tmp_path / "a" / "fig14_VehicleSine-v0.npz"), "--setting",
+                     "a test grid", "--out", str(tmp_path / "b")]) == 0
+    monkeypatch.undo()
+    a, b = (np.load(tmp_path / d / "fig14_VehicleSine-v0.npz") for d in ("a", "b"))
+    assert set(b.files) == set(a.files)
+    assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "setting")
+    assert str(a["setting"]) == "" and str(b["setting"]) == "a test grid"
+    (fig,) = figures
+    (title,) = [t.get_text() for t in fig.texts]  # the suptitle
+    assert title.startswith("VehicleSine-v0: a test grid") and "paper figure 14's" not in title
+    pf._plt().close(fig)
+    with pytest.raises(SystemExit):  # not a figure's arrays: nothing drawn
+        cli.main(["redraw", str(mpc), "--out", str(tmp_path / "c")])
+    assert "not the arrays of a figure" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
 
 
 def test_fig14_reads_the_mpc_references_of_the_sweep(tmp_path: Path) -> None:
@@ -334,6 +361,19 @@ def test_trajectory_cli_with_mpc_is_seeded(sine_run, tmp_path: Path,
         cli.main(["trajectory", "--run", str(sine_run), "--env",
                  "SmoothGym/VehicleDoubleLine-v0", "--out", str(tmp_path / "c")])
     assert "trained on" in capsys.readouterr().err
+
+
+def test_trajectory_redraws_from_its_arrays_alone(sine_run, tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib", reason="figures need matplotlib (the report extra)")
+    assert cli.main(["trajectory", "--run", str(sine_run), "--steps", "4", "--noise", "0.01",
+                     "--seed", "7", "--out", str(tmp_path / "a")]) == 0
+    npz = tmp_path / "a" / "trajectory_VehicleSine-v0.npz"
+    assert cli.main(["redraw", str(npz), "--out", str(tmp_path / "b")]) == 0
+    a, b = (np.load(d / "trajectory_VehicleSine-v0.npz") for d in (tmp_path / "a",
+                                                                    tmp_path / "b"))
+    assert set(a.files) == set(b.files) and "mlp__steer" in a.files
+    assert all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert float(b["noise"]) == 0.01 and int(b["seed"]) == 7  # kept, not the defaults
 
 
 def test_trajectory_labels_name_sweep_points_by_their_row(tmp_path: Path) -> None:

@@ -391,6 +391,9 @@ def reference_path(env_id: str, t0: float, t1: float, n: int = 400) -> tuple[np.
 
 
 # -- drawing ------------------------------------------------------------------------------------
+# Colours and line styles: agents.analysis.colors (one colour per actor in every figure); the
+# figures are in the paper's layouts, their titles say so and claim the paper's setting only
+# when told (``setting``).
 
 
 def _plt() -> Any:
@@ -409,28 +412,31 @@ def _slug(env_id: str) -> str:
 
 def _save(fig: Any, path: Path, arrays: dict[str, Any]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     np.savez(path.with_suffix(".npz"), **arrays)
     return path
 
 
-def draw_fig2(d: dict[str, np.ndarray], out: Path, *, labels: tuple[str, str],
-              k_units: str) -> Path:
-    """Figure 2's panels from :func:`fig2_data`'s arrays."""
+def draw_fig2(d: dict[str, np.ndarray], out: Path, *, labels: tuple[str, str]) -> Path:
+    """Figure 2's panels, in the paper's layout, from :func:`fig2_data`'s arrays; ``labels``:
+    the MLP's and the LipsNet's legend names (kept in the ``.npz`` as ``labels``)."""
+    from agents.analysis.colors import styles
+
     plt = _plt()
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7.6))
+    style = styles(labels)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7.6), layout="constrained")
     (ax_a, ax_b), (ax_c, ax_d) = axes
     n = d["mlp_actions"].shape[0]
     t = d["times"]
-    for ax, name, label, color, tag in ((ax_a, "mlp", labels[0], "C0", "(a)"),
-                                        (ax_b, "lipsnet", labels[1], "C1", "(b)")):
-        mean, std = d[f"{name}_action_mean"], d[f"{name}_action_std"]
+    for ax, name, label, tag in ((ax_a, "mlp", labels[0], "(a)"),
+                                 (ax_b, "lipsnet", labels[1], "(b)")):
+        mean, std, color = d[f"{name}_action_mean"], d[f"{name}_action_std"], style[label].color
         ax.plot(t, mean, color=color, label=f"{label}: mean")
         ax.fill_between(t, mean - std, mean + std, color=color, alpha=0.25,
                         label="± 1 std over rollouts")
         ax.set_title(f"{tag} {label}: executed action, {n} noisy rollouts")
         ax.set_xlabel("time (s)")
-        ax.set_ylabel("action (force)")
+        ax.set_ylabel("action: force (N)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     lo = min(np.nanmin(d[f"{k}_action_mean"] - d[f"{k}_action_std"]) for k in ("mlp",
@@ -442,61 +448,69 @@ def draw_fig2(d: dict[str, np.ndarray], out: Path, *, labels: tuple[str, str],
         ax.set_ylim(lo - pad, hi + pad)
     mesh = ax_c.pcolormesh(d["k_x1"], d["k_x2"], d["k"], shading="auto", cmap="viridis")
     ax_c.plot(*d["start"], "w*", ms=10, mec="k", label="start")
+    scale = float(d["k_scale"])
     bar = fig.colorbar(mesh, ax=ax_c)
-    bar.set_label(f"K(x): {k_units} per unit of observation")
+    bar.set_label("K(x): N per unit of observation"
+                  + ("" if scale == 1 else f"\n(the actor's normalised K x {scale:g})"))
     ax_c.set_title(f"(c) {labels[1]}: K(x) over the state square")
-    ax_c.set_xlabel("x1 (position)")
-    ax_c.set_ylabel("x2 (velocity)")
+    ax_c.set_xlabel("x1: position (m)")
+    ax_c.set_ylabel("x2: velocity (m/s)")
     ax_c.legend(fontsize=7, loc="lower right")
     tx = np.concatenate([t, [t[-1] + (t[1] - t[0] if len(t) > 1 else 0.0)]])
-    for name, label, color in (("mlp", labels[0], "C0"), ("lipsnet", labels[1], "C1")):
-        mean, std = d[f"{name}_x1_mean"], d[f"{name}_x1_std"]
+    for name, label in (("mlp", labels[0]), ("lipsnet", labels[1])):
+        mean, std, color = d[f"{name}_x1_mean"], d[f"{name}_x1_std"], style[label].color
         ax_d.plot(tx, mean, color=color, label=label)
         ax_d.fill_between(tx, mean - std, mean + std, color=color, alpha=0.25)
     ax_d.axhline(0.0, color="k", lw=0.8, alpha=0.5)
     ax_d.set_title("(d) particle position x1 (paper's panel b)")
     ax_d.set_xlabel("time (s)")
-    ax_d.set_ylabel("x1")
+    ax_d.set_ylabel("x1: position (m)")
     ax_d.grid(alpha=0.3)
     ax_d.legend(fontsize=7)
-    fig.suptitle(f"Double integrator (paper figure 2): start {d['start'].tolist()}, "
-                 f"observation noise U(-{float(d['noise']):g}, {float(d['noise']):g}); "
-                 f"mean ± std over {n} rollouts")
-    fig.tight_layout()
-    path = _save(fig, out / "fig2_double_integrator.png", d)
+    fig.suptitle(f"Double integrator in the layout of the paper's figure 2: start "
+                 f"{d['start'].tolist()}, observation noise U(-{float(d['noise']):g}, "
+                 f"{float(d['noise']):g}); mean ± std over {n} rollouts")
+    path = _save(fig, out / "fig2_double_integrator.png", {**d, "labels": np.array(labels)})
     plt.close(fig)
     return path
 
 
 def draw_fig14(env: str, lines: dict[str, dict[str, Trend]], out: Path, *,
-               mpc: dict[str, float] | None = None, confidence: float = 0.95) -> Path:
-    """Figure 14's two trend plots of one env (``lines[metric][row]`` from :func:`trends`)."""
-    from agents.analysis.report import METRIC_TITLES, METRICS
+               mpc: dict[str, float] | None = None, confidence: float = 0.95,
+               setting: str | None = None) -> Path:
+    """Figure 14's two trend plots of one env (``lines[metric][row]`` from :func:`trends`);
+    ``setting`` (what the runs are, e.g. ``"pilot, 6 000 iterations"``) goes in the title,
+    which without it claims only the paper's layout."""
+    from agents.analysis import stats
+    from agents.analysis.colors import REFERENCE_COLOR, styles
+    from agents.analysis.report import AXIS_LABELS, METRIC_TITLES, METRICS
 
     plt = _plt()
-    rows = list(dict.fromkeys(r for m in METRICS for r in lines[m]))
-    colors = {r: f"C{i % 10}" for i, r in enumerate(rows)}
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    arrays: dict[str, Any] = {}
+    style = styles(r for m in METRICS for r in lines[m])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+    arrays: dict[str, Any] = {"env": np.array(env), "confidence": np.float64(confidence),
+                              "setting": np.array(setting or "")}
     for ax, metric, tag in zip(axes, METRICS, ("(a)", "(b)"), strict=True):
         for row, tr in lines[metric].items():
-            ax.plot(tr.x, tr.iqm, "o-", color=colors[row], label=row)
+            s = style[row]
+            ax.plot(tr.x, tr.iqm, color=s.color, ls=s.linestyle, marker=s.marker, label=row)
             if np.all(np.isfinite(tr.low)):
-                ax.fill_between(tr.x, tr.low, tr.high, color=colors[row], alpha=0.2)
+                ax.fill_between(tr.x, tr.low, tr.high, color=s.color, alpha=0.2)
             for k, v in asdict(tr).items():
                 arrays[f"{metric}__{row}__{k}"] = v
         if mpc is not None:
-            ax.axhline(mpc[metric], color="k", ls="--", lw=1, label="MPC (noise-free)")
+            ax.axhline(mpc[metric], color=REFERENCE_COLOR, ls="--", lw=1,
+                       label="MPC (noise-free)")
             arrays[f"{metric}__mpc"] = np.float64(mpc[metric])
         ax.set_xscale("log")
-        ax.set_xlabel("observation noise s, U(-s, s) per dimension")
-        ax.set_ylabel(f"{metric} (IQM over seeds)")
+        ax.set_xlabel("observation noise a: U(-a, a) per dimension (in its units)")
+        ax.set_ylabel(f"{AXIS_LABELS[metric]} (IQM over seeds)")
         ax.set_title(f"{tag} {METRIC_TITLES[metric]}", fontsize=9)
         ax.grid(alpha=0.3, which="both")
     axes[1].legend(fontsize=7)
-    fig.suptitle(f"{_slug(env)} (paper figure 14): IQM over seeds, "
-                 f"{confidence * 100:g} % bootstrap CI bands")
-    fig.tight_layout()
+    fig.suptitle(f"{_slug(env)}: {setting or 'in the layout of the paper figure 14'}\nIQM "
+                 f"over seeds, {confidence * 100:g} % bootstrap CI bands (the range below "
+                 f"{stats.MIN_CI_N} seeds)")
     path = _save(fig, out / f"fig14_{_slug(env)}.png", arrays)
     plt.close(fig)
     return path
@@ -504,21 +518,26 @@ def draw_fig14(env: str, lines: dict[str, dict[str, Trend]], out: Path, *,
 
 def draw_trajectory(env_id: str, trajs: dict[str, Trajectory], out: Path, *,
                     noise: float, seed: int) -> Path:
-    """The path, steering and constraint panels of one episode per controller."""
+    """The path, steering and constraint panels of one episode per controller (MPC, a
+    reference controller, black dashed)."""
+    from agents.analysis.colors import styles
+
     plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(9, 9))
+    style = styles(trajs)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9), layout="constrained")
     t0 = min(float(tr.t[0]) for tr in trajs.values())
     t1 = max(float(tr.t[-1]) for tr in trajs.values())
     xr, yr = reference_path(env_id, t0, t1)
-    axes[0].plot(xr, yr, "k--", lw=1.2, label="reference")
-    arrays: dict[str, Any] = {"reference_x": xr, "reference_y": yr}
-    for i, (label, tr) in enumerate(trajs.items()):
-        c = f"C{i % 10}"
-        axes[0].plot(tr.x, tr.y, color=c, label=label)
+    axes[0].plot(xr, yr, color="0.7", lw=3, label="reference path")
+    arrays: dict[str, Any] = {"reference_x": xr, "reference_y": yr,
+                              "noise": np.float64(noise), "seed": np.int64(seed)}
+    for label, tr in trajs.items():
+        kw = {"color": style[label].color, "ls": style[label].linestyle, "label": label}
+        axes[0].plot(tr.x, tr.y, **kw)
         if len(tr.steer):  # each command held for one step: draw its last step too
             axes[1].step(tr.t[: len(tr.steer) + 1], np.append(tr.steer, tr.steer[-1]),
-                         where="post", color=c, label=label)
-        axes[2].plot(tr.t, tr.constraint, color=c, label=label)
+                         where="post", **kw)
+        axes[2].plot(tr.t, tr.constraint, **kw)
         for k, v in asdict(tr).items():
             arrays[f"{label}__{k}"] = v
     axes[0].set_xlabel("x = u t (m)")
@@ -536,7 +555,37 @@ def draw_trajectory(env_id: str, trajs: dict[str, Trajectory], out: Path, *,
         ax.legend(fontsize=7)
     fig.suptitle(f"{_slug(env_id)}: one episode from the reference (reset seed {seed})\n"
                  f"policies under observation noise U(-{noise:g}, {noise:g}); MPC noise-free")
-    fig.tight_layout()
     path = _save(fig, out / f"trajectory_{_slug(env_id)}.png", arrays)
     plt.close(fig)
     return path
+
+
+def redraw(npz: str | Path, out: Path, *, setting: str | None = None,
+           noise: float = FIG67_NOISE, seed: int = EVAL_SEED) -> Path:
+    """Draw a figure again into ``out`` from the ``.npz`` of its arrays (``fig2_*``,
+    ``fig14_*``, ``trajectory_*``: the name says which), without the runs; ``setting``,
+    ``noise`` and ``seed`` stand in for what files written before they were kept lack."""
+    npz = Path(npz)
+    kind, _, slug = npz.stem.partition("_")
+    with np.load(npz) as f:
+        d = {k: f[k] for k in f.files}
+    if kind == "fig2":
+        labels = [str(x) for x in d.pop("labels", ("mlp", "lipsnet-l"))]
+        return draw_fig2(d, out, labels=(labels[0], labels[1]))
+    if kind not in ("fig14", "trajectory"):
+        raise ValueError(f"{npz}: not the arrays of a figure (fig2_, fig14_, trajectory_*.npz)")
+    cls = Trend if kind == "fig14" else Trajectory
+    rows: dict[tuple[str, ...], dict[str, np.ndarray]] = {}
+    for key, v in d.items():  # "metric__row__field" (fig14), "label__field" (trajectory)
+        *head, name = key.split("__")
+        if head and name in cls.__dataclass_fields__:
+            rows.setdefault(tuple(head), {})[name] = v
+    env = str(d.get("env", f"SmoothGym/{slug}"))
+    if kind == "trajectory":
+        return draw_trajectory(env, {h[0]: Trajectory(**a) for h, a in rows.items()}, out,
+                               noise=float(d.get("noise", noise)), seed=int(d.get("seed", seed)))
+    lines = {m: {h[1]: Trend(**a) for h, a in rows.items() if h[0] == m}
+             for m in ("return", "fluctuation")}
+    mpc = {m: float(d[f"{m}__mpc"]) for m in lines if f"{m}__mpc" in d} or None
+    return draw_fig14(env, lines, out, mpc=mpc, confidence=float(d.get("confidence", 0.95)),
+                      setting=setting or str(d.get("setting", "")) or None)
