@@ -508,7 +508,8 @@ def draw_fig14(env: str, lines: dict[str, dict[str, Trend]], out: Path, *,
         ax.set_title(f"{tag} {METRIC_TITLES[metric]}", fontsize=9)
         ax.grid(alpha=0.3, which="both")
     axes[1].legend(fontsize=7)
-    fig.suptitle(f"{_slug(env)}: {setting or 'in the layout of the paper figure 14'}\nIQM "
+    layout = "in the layout of the paper's figure 14"
+    fig.suptitle(f"{_slug(env)}: {setting or layout}\nIQM "
                  f"over seeds, {confidence * 100:g} % bootstrap CI bands (the range below "
                  f"{stats.MIN_CI_N} seeds)")
     path = _save(fig, out / f"fig14_{_slug(env)}.png", arrays)
