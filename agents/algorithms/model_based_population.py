@@ -47,12 +47,18 @@ import torch
 
 from agents.algorithms.infadp import INFADP
 from agents.algorithms.model_based import EnvUnitLipsNet, ModelBasedAgent, Rollout
-from agents.algorithms.population import MemberAdam, PopulationError, Stacked, StackedActor
+from agents.algorithms.population import (
+    MemberAdam,
+    PopulationError,
+    Stacked,
+    StackedActor,
+    stack_adam_states,
+    unstack_adam_states,
+)
 from agents.algorithms.spil import SPIL, smooth_indicator
 from agents.utils import polyak_update
 
-__all__ = ["INFADPPopulation", "ModelBasedPopulation", "SPILPopulation", "stack_adam_states",
-           "unstack_adam_states"]
+__all__ = ["INFADPPopulation", "ModelBasedPopulation", "SPILPopulation"]
 
 #: Config fields of INFADP and SPIL that may differ between the members of one population: the
 #: rates and their schedule, and the exploration noise (everything else must be the same).
@@ -96,33 +102,6 @@ def _set_rates(opt: MemberAdam, group: int, lrs: Sequence[float]) -> None:
         opt.opt.param_groups[group]["lr"] = float(lrs[0])
     else:
         opt.rates[group] = torch.tensor([float(v) for v in lrs])
-
-
-def stack_adam_states(pop: MemberAdam, member_opts: Sequence[torch.optim.Optimizer]) -> None:
-    """Stack the members' Adam states into ``pop``'s (its group g, stack j is every member's
-    group g, parameter j; fresh members have none yet)."""
-    for g, group in enumerate(pop.opt.param_groups):
-        for j, stack in enumerate(group["params"]):
-            states = [o.state.get(o.param_groups[g]["params"][j], {}) for o in member_opts]
-            if states[0]:
-                pop.opt.state[stack] = {
-                    "step": states[0]["step"].clone(),
-                    "exp_avg": torch.stack([s["exp_avg"] for s in states]),
-                    "exp_avg_sq": torch.stack([s["exp_avg_sq"] for s in states])}
-
-
-def unstack_adam_states(pop: MemberAdam, member_opts: Sequence[torch.optim.Optimizer]) -> None:
-    """Write ``pop``'s Adam state into each member's optimizer (the reverse of
-    :func:`stack_adam_states`)."""
-    for g, group in enumerate(pop.opt.param_groups):
-        for j, stack in enumerate(group["params"]):
-            state = pop.opt.state.get(stack)
-            if not state:
-                continue
-            for i, o in enumerate(member_opts):
-                o.state[o.param_groups[g]["params"][j]] = {
-                    "step": state["step"].clone(), "exp_avg": state["exp_avg"][i].clone(),
-                    "exp_avg_sq": state["exp_avg_sq"][i].clone()}
 
 
 class ModelBasedPopulation:

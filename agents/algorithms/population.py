@@ -54,7 +54,8 @@ from agents.methods.base import UpdateContext
 from agents.networks.critics import stacked_q1, stacked_twin_q
 from agents.utils import polyak_update
 
-__all__ = ["MEMBER_FIELDS", "PopulationError", "Stacked", "TD3Population"]
+__all__ = ["MEMBER_FIELDS", "PopulationError", "Stacked", "TD3Population", "stack_adam_states",
+           "unstack_adam_states"]
 
 #: TD3Config fields that may differ between the members of one population (everything else,
 #: the env, the actor and its options and the methods must be the same).
@@ -314,6 +315,33 @@ class MemberAdam:
                     p.copy_(p0 + w * (p - p0))
 
 
+def stack_adam_states(pop: MemberAdam, member_opts: Sequence[torch.optim.Optimizer]) -> None:
+    """Stack the members' Adam states into ``pop``'s (its group g, stack j is every member's
+    group g, parameter j; fresh members have none yet)."""
+    for g, group in enumerate(pop.opt.param_groups):
+        for j, stack in enumerate(group["params"]):
+            states = [o.state.get(o.param_groups[g]["params"][j], {}) for o in member_opts]
+            if states[0]:
+                pop.opt.state[stack] = {
+                    "step": states[0]["step"].clone(),
+                    "exp_avg": torch.stack([s["exp_avg"] for s in states]),
+                    "exp_avg_sq": torch.stack([s["exp_avg_sq"] for s in states])}
+
+
+def unstack_adam_states(pop: MemberAdam, member_opts: Sequence[torch.optim.Optimizer]) -> None:
+    """Write ``pop``'s Adam state into each member's optimizer (the reverse of
+    :func:`stack_adam_states`)."""
+    for g, group in enumerate(pop.opt.param_groups):
+        for j, stack in enumerate(group["params"]):
+            state = pop.opt.state.get(stack)
+            if not state:
+                continue
+            for i, o in enumerate(member_opts):
+                o.state[o.param_groups[g]["params"][j]] = {
+                    "step": state["step"].clone(), "exp_avg": state["exp_avg"][i].clone(),
+                    "exp_avg_sq": state["exp_avg_sq"][i].clone()}
+
+
 class TD3Population:
     """N :class:`~agents.algorithms.td3.TD3` members trained as one computation (module doc).
 
@@ -365,46 +393,16 @@ class TD3Population:
             groups.append((stacks, [pm[g]["lr"] for pm in per_member]))
         return groups
 
-    def _pairs(self) -> list[tuple[Any, Any, list[list[nn.Parameter]]]]:
-        """(population optimizer, stack list per group, each member's params per group) for
-        the actor's and the critic's optimizers."""
-        out = []
-        for pop, attr in ((self.actor_opt, "actor_opt"), (self.critic_opt, "critic_opt")):
-            member_groups = [[list(g["params"]) for g in getattr(m, attr).param_groups]
-                             for m in self.members]
-            out.append((pop, attr, member_groups))
-        return out
-
     def _load_optimizer_states(self) -> None:
         """Stack the members' Adam states into the population's (fresh members: none yet)."""
-        for pop, attr, member_groups in self._pairs():
-            for g, group in enumerate(pop.opt.param_groups):
-                for j, stack in enumerate(group["params"]):
-                    states = [getattr(m, attr).state.get(member_groups[i][g][j], {})
-                              for i, m in enumerate(self.members)]
-                    if not states[0]:
-                        continue
-                    pop.opt.state[stack] = {
-                        "step": states[0]["step"].clone(),
-                        "exp_avg": torch.stack([s["exp_avg"] for s in states]),
-                        "exp_avg_sq": torch.stack([s["exp_avg_sq"] for s in states]),
-                    }
+        stack_adam_states(self.actor_opt, [m.actor_opt for m in self.members])
+        stack_adam_states(self.critic_opt, [m.critic_opt for m in self.members])
 
     def sync_members(self) -> None:
         """Write the population's Adam state into each member's optimizer, so that a member's
         ``state_dict`` is the checkpoint of a single run at this point."""
-        for pop, attr, member_groups in self._pairs():
-            for g, group in enumerate(pop.opt.param_groups):
-                for j, stack in enumerate(group["params"]):
-                    state = pop.opt.state.get(stack)
-                    if not state:
-                        continue
-                    for i, m in enumerate(self.members):
-                        getattr(m, attr).state[member_groups[i][g][j]] = {
-                            "step": state["step"].clone(),
-                            "exp_avg": state["exp_avg"][i].clone(),
-                            "exp_avg_sq": state["exp_avg_sq"][i].clone(),
-                        }
+        unstack_adam_states(self.actor_opt, [m.actor_opt for m in self.members])
+        unstack_adam_states(self.critic_opt, [m.critic_opt for m in self.members])
 
     # -- the loop --------------------------------------------------------------------------------
 
