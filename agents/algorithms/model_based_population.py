@@ -52,6 +52,7 @@ from agents.algorithms.population import (
     PopulationError,
     Stacked,
     StackedActor,
+    collect_in_lockstep,
     stack_adam_states,
     unstack_adam_states,
 )
@@ -212,17 +213,7 @@ class ModelBasedPopulation:
 
     def collect(self, n_steps: int) -> list[list[dict[str, float]]]:
         """``n_steps`` env steps of every member; each member's finished episodes' records."""
-        for m in self.members:
-            m.begin_collect()
-        finished: list[list[dict[str, float]]] = [[] for _ in self.members]
-        for _ in range(n_steps):
-            acting = self.global_step >= self.config.random_steps
-            actions = self._act() if acting else [None] * self.n
-            for i, m in enumerate(self.members):
-                record = m.step_env(m.explore(actions[i]))
-                if record is not None:
-                    finished[i].append(record)
-        return finished
+        return collect_in_lockstep(self.members, n_steps, self._act, self.config.random_steps)
 
     def _apply_lr_schedule(self, total_steps: int) -> None:
         """Each member's scheduled rates (set on its own optimizers by its own code, then

@@ -54,8 +54,8 @@ from agents.methods.base import UpdateContext
 from agents.networks.critics import stacked_q1, stacked_twin_q
 from agents.utils import polyak_update
 
-__all__ = ["MEMBER_FIELDS", "PopulationError", "Stacked", "TD3Population", "stack_adam_states",
-           "unstack_adam_states"]
+__all__ = ["MEMBER_FIELDS", "PopulationError", "Stacked", "TD3Population", "collect_in_lockstep",
+           "stack_adam_states", "unstack_adam_states"]
 
 #: TD3Config fields that may differ between the members of one population (everything else,
 #: the env, the actor and its options and the methods must be the same).
@@ -315,6 +315,25 @@ class MemberAdam:
                     p.copy_(p0 + w * (p - p0))
 
 
+def collect_in_lockstep(members: Sequence[Any], n_steps: int, act: Callable[[], np.ndarray],
+                        random_steps: int) -> list[list[dict[str, float]]]:
+    """``n_steps`` env steps of every member, in lockstep; each member's finished episodes'
+    records. ``act()`` gives every member's deterministic action ``(N, act_dim)`` in one call
+    once the random steps are over; each member adds its own exploration noise (or draws its
+    random action) and steps its own env, as its single run does."""
+    for m in members:
+        m.begin_collect()
+    finished: list[list[dict[str, float]]] = [[] for _ in members]
+    for _ in range(n_steps):
+        acting = members[0].global_step >= random_steps
+        actions = act() if acting else [None] * len(members)
+        for i, m in enumerate(members):
+            record = m.step_env(m.explore(actions[i]))
+            if record is not None:
+                finished[i].append(record)
+    return finished
+
+
 def stack_adam_states(pop: MemberAdam, member_opts: Sequence[torch.optim.Optimizer]) -> None:
     """Stack the members' Adam states into ``pop``'s (its group g, stack j is every member's
     group g, parameter j; fresh members have none yet)."""
@@ -428,17 +447,7 @@ class TD3Population:
 
     def collect(self, n_steps: int) -> list[list[dict[str, float]]]:
         """``n_steps`` env steps of every member; each member's finished episodes' records."""
-        for m in self.members:
-            m.begin_collect()
-        finished: list[list[dict[str, float]]] = [[] for _ in self.members]
-        for _ in range(n_steps):
-            acting = self.global_step >= self.config.random_steps
-            actions = self._act() if acting else [None] * self.n
-            for i, m in enumerate(self.members):
-                record = m.step_env(m.explore(actions[i]))
-                if record is not None:
-                    finished[i].append(record)
-        return finished
+        return collect_in_lockstep(self.members, n_steps, self._act, self.config.random_steps)
 
     def iteration(self, total_steps: int) -> list[list[dict[str, float]]]:
         """One iteration of every member: up to ``train_freq`` env steps, then the updates."""
