@@ -38,12 +38,12 @@ from agents.analysis.paper_tables import (
     Reference,
     describe,
     emit,
-    load,
     missing_lines,
     protocol_args,
     read_reference,
     reference_path,
     table,
+    task_sweeps,
     write_reference,
 )
 
@@ -215,11 +215,7 @@ def mpc_reference(sweep_dir: Path, env: str, protocol: dict[str, Any]) -> Refere
 def report(sweep_dirs: list[Path]) -> str:
     """The section 4.2 tables of every sweep directory, as Markdown."""
     lines: list[str] = []
-    for sweep_dir in sweep_dirs:
-        sweep = load(sweep_dir)
-        groups = [g for g in sweep.groups if g.env in TASKS]
-        if not groups:
-            raise ValueError(f"{sweep_dir} has no point on {' or '.join(IDS.values())}")
+    for sweep, groups in task_sweeps(sweep_dirs, list(IDS.values())):
         lines += missing_lines(sweep)
         for group in groups:
             mpc = mpc_reference(sweep.path, group.env, sweep.protocol[group.env])

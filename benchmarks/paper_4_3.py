@@ -42,6 +42,7 @@ from agents.analysis.paper_tables import (
     missing_lines,
     paper_actor,
     table,
+    task_sweeps,
 )
 
 IDS = {"cartpole": "SmoothGym/CartpoleSwingup-v0", "reacher": "SmoothGym/ReacherEasy-v0",
@@ -98,11 +99,7 @@ def paper_for(env: str, train_noise: object
 def report(sweep_dirs: list[Path]) -> str:
     """The section 4.3 tables of every sweep directory, as Markdown."""
     lines: list[str] = []
-    for sweep_dir in sweep_dirs:
-        sweep = load(sweep_dir)
-        groups = [g for g in sweep.groups if g.env in TASKS]
-        if not groups:
-            raise ValueError(f"{sweep_dir} has no point on {' or '.join(IDS.values())}")
+    for sweep, groups in task_sweeps(sweep_dirs, list(IDS.values())):
         lines += missing_lines(sweep)
         for group in groups:
             trained = ("with table 15's noise" if setting(group.train_noise) == "noise"

@@ -107,6 +107,20 @@ def load(sweep_dir: str | Path) -> Sweep:
     return Sweep(sweep_dir, data, list(groups.values()), protocol)
 
 
+def task_sweeps(sweep_dirs: Sequence[str | Path], envs: Sequence[str]
+                ) -> list[tuple[Sweep, list[Group]]]:
+    """Each sweep directory read with :func:`load`, with its groups on ``envs``; ValueError
+    naming a directory that has no point on any of them."""
+    out = []
+    for sweep_dir in sweep_dirs:
+        sweep = load(sweep_dir)
+        groups = [g for g in sweep.groups if g.env in envs]
+        if not groups:
+            raise ValueError(f"{sweep_dir} has no point on {' or '.join(envs)}")
+        out.append((sweep, groups))
+    return out
+
+
 def protocol_args(protocol: Mapping[str, Any]) -> EvalProtocol:
     """An [eval] protocol table as the sweep reads it (:class:`agents.runs.EvalProtocol`)."""
     from agents.sweep.spec import eval_protocol
