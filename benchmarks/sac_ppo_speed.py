@@ -6,8 +6,11 @@
 The same settings on both sides. SAC: [64, 64] ReLU actor, log-std and critics (SB3: one
 [64, 64] actor trunk with mean and log-std heads), batch 256, one update per env step, Adam
 3e-4, buffer 1e6, temperature auto-tuned from 1.0; each agent first takes 1000 random warm-up
-steps (no updates), then ``--sac-steps`` timed steps. PPO: one env, 2048 steps per rollout,
-minibatches of 64 (32 per epoch), 10 epochs, Adam 3e-4 constant, gamma 0.99, lambda 0.95,
+steps (no updates), then ``--sac-steps`` timed steps. Our SAC's log-std is its own [64, 64]
+network (its mean is the pluggable actor, whose trunk it cannot share as SB3's head does): about
+twice SB3's actor arithmetic per update. The row "state-independent std"
+(``log_std_hidden_sizes=()``) measures what that network costs. PPO: one env, 2048 steps per
+rollout, minibatches of 64 (32 per epoch), 10 epochs, Adam 3e-4 constant, gamma 0.99, lambda 0.95,
 clip 0.2, no value clipping, no entropy bonus, gradient norm 0.5, no observation or reward
 normalisation (SB3's defaults); [64, 64] actor (ours ReLU with a tanh output, SB3's tanh)
 and tanh value network; ``--ppo-steps`` timed steps. Our PPO on 8 native sub-envs (256 steps
@@ -57,11 +60,16 @@ def sb3_sac(env_id: str, steps: int, seed: int) -> tuple[float, float]:
     return _timed(lambda: model.learn(steps, reset_num_timesteps=False), steps)
 
 
-def ours_sac(env_id: str, steps: int, seed: int) -> tuple[float, float]:
-    cfg = SACConfig(random_steps=WARMUP, learning_starts=WARMUP)
-    agent = SAC(make_env(env_id), "mlp", {"hidden_sizes": (64, 64)}, cfg, seed=seed)
-    agent.learn(WARMUP)
-    return _timed(lambda: agent.learn(WARMUP + steps), steps)
+def ours_sac(log_std_hidden_sizes: tuple[int, ...]) -> Callable[[str, int, int],
+                                                                  tuple[float, float]]:
+    def run(env_id: str, steps: int, seed: int) -> tuple[float, float]:
+        cfg = SACConfig(random_steps=WARMUP, learning_starts=WARMUP,
+                        log_std_hidden_sizes=log_std_hidden_sizes)
+        agent = SAC(make_env(env_id), "mlp", {"hidden_sizes": (64, 64)}, cfg, seed=seed)
+        agent.learn(WARMUP)
+        return _timed(lambda: agent.learn(WARMUP + steps), steps)
+
+    return run
 
 
 def sb3_ppo(env_id: str, steps: int, seed: int) -> tuple[float, float]:
@@ -103,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     v = stable_baselines3.__version__
     agents = {f"SB3 {v} SAC": (sb3_sac, args.sac_steps),
-              "agents SAC": (ours_sac, args.sac_steps),
+              "agents SAC": (ours_sac((64, 64)), args.sac_steps),
+              "agents SAC, state-independent std": (ours_sac(()), args.sac_steps),
               f"SB3 {v} PPO": (sb3_ppo, args.ppo_steps),
               "agents PPO": (ours_ppo(1), args.ppo_steps),
               "agents PPO, 8 native sub-envs": (ours_ppo(8), args.ppo_steps)}
@@ -114,16 +123,16 @@ def main(argv: list[str] | None = None) -> int:
             w, c = run(args.env, steps, r)
             wall[name].append(w)
             cpu[name].append(c)
-            print(f"round {r + 1}/{args.rounds}  {name:<30} {w:8.1f} steps/s wall, "
+            print(f"round {r + 1}/{args.rounds}  {name:<34} {w:8.1f} steps/s wall, "
                   f"{c:8.1f} steps/CPU-s", flush=True)
     print(f"\n{args.env}: SAC {args.sac_steps}, PPO {args.ppo_steps} timed env steps x "
           f"{args.rounds} rounds, torch {torch.__version__}, 1 thread; medians over rounds")
-    print(f"| {'agent':<30} | steps/s (wall) | steps/CPU-s | vs SB3 (CPU) |")
-    print(f"|{'-' * 32}|{'-' * 16}|{'-' * 13}|{'-' * 14}|")
+    print(f"| {'agent':<34} | steps/s (wall) | steps/CPU-s | vs SB3 (CPU) |")
+    print(f"|{'-' * 36}|{'-' * 16}|{'-' * 13}|{'-' * 14}|")
     med = {name: statistics.median(cpu[name]) for name in agents}
     base = {name: med[f"SB3 {v} {'SAC' if 'SAC' in name else 'PPO'}"] for name in agents}
     for name in agents:
-        print(f"| {name:<30} | {statistics.median(wall[name]):14.1f} | {med[name]:11.1f} | "
+        print(f"| {name:<34} | {statistics.median(wall[name]):14.1f} | {med[name]:11.1f} | "
               f"{med[name] / base[name]:12.2f} |")
     sac, ppo = med["agents SAC"] / base["agents SAC"], med["agents PPO"] / base["agents PPO"]
     print(f"\nCPU time: agents SAC {sac:.2f}x SB3's (bar >= 1.5: "

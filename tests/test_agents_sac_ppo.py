@@ -124,6 +124,29 @@ def test_same_seed_same_run_and_state_dict_continues_exactly(make) -> None:
     assert any(not torch.equal(x, y) for x, y in zip(_weights(a), _weights(d), strict=True))
 
 
+def test_sac_checkpoint_with_the_temperature_s_own_optimizer_continues_exactly() -> None:
+    """A checkpoint of the earlier layout (the temperature's Adam apart, ``alpha_opt``) loads
+    and continues as today's: its group and moments move into the actor's optimizer."""
+    total = 160
+    a = _sac().learn(total)
+    b = _sac().learn(total, lambda agent, _: agent.global_step < 80)
+    state = b.state_dict()
+    groups = state["actor_opt"]["param_groups"]
+    (alpha_id,) = groups[-1]["params"]
+    assert torch.equal(b.actor_opt.param_groups[-1]["params"][0], b.log_alpha)
+    old = {**state, "actor_opt": {
+        "state": {k: v for k, v in state["actor_opt"]["state"].items() if k != alpha_id},
+        "param_groups": groups[:-1]},
+        "alpha_opt": {"state": {0: state["actor_opt"]["state"][alpha_id]},
+                      "param_groups": [{**groups[-1], "params": [0]}]}}
+    c = _sac()
+    c.load_state_dict(old)
+    c.learn(total)
+    for x, y in zip(_weights(a), _weights(c), strict=True):
+        assert torch.equal(x, y)
+    assert a.alpha == c.alpha != 1.0
+
+
 def test_sac_temperature_moves_toward_the_target_entropy() -> None:
     """With a target entropy far above the policy's, alpha grows; far below, it shrinks."""
     for target, grows in ((10.0, True), (-10.0, False)):

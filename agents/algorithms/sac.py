@@ -184,7 +184,8 @@ class SAC(ActorCriticAgent):
                                     else cfg.target_entropy)
         self.log_alpha = torch.tensor([math.log(cfg.init_alpha)], device=self.device,
                                       requires_grad=cfg.autotune)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, fused=True)
+        if cfg.autotune:  # its own Adam group: the same arithmetic as its own optimizer
+            self.actor_opt.add_param_group({"params": [self.log_alpha], "lr": cfg.alpha_lr})
         self._critic_params = list(self.critic.parameters())
         self._online = self._critic_params
         self._target = list(self.critic_target.parameters())
@@ -263,7 +264,8 @@ class SAC(ActorCriticAgent):
             # actor: mean(alpha log pi - min_j Q_j(s, a~)), the critic frozen meanwhile; and
             # the temperature: -mean(log_alpha (log pi + H_target)). The two losses share no
             # parameter (alpha enters the actor's detached, log pi the temperature's), so one
-            # backward of their sum gives each its own gradient.
+            # backward of their sum and one step of the optimizer holding both (log_alpha is
+            # its last param group) give each its own update.
             for p in self._critic_params:
                 p.requires_grad_(False)
             try:
@@ -276,13 +278,10 @@ class SAC(ActorCriticAgent):
                     alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)
                                    ).mean()
                     loss = loss + alpha_loss
-                    self.alpha_opt.zero_grad(set_to_none=True)
+                    self.last_losses["alpha"] = alpha_loss.detach()
                 self.actor_opt.zero_grad(set_to_none=True)
                 loss.backward()
-                self.actor_opt.step()
-                if cfg.autotune:
-                    self.alpha_opt.step()
-                    self.last_losses["alpha"] = alpha_loss.detach()
+                self.actor_opt.step()  # the mean, the log-std and the temperature
             finally:
                 for p in self._critic_params:
                     p.requires_grad_(True)
@@ -306,7 +305,6 @@ class SAC(ActorCriticAgent):
             "critic": self.critic.state_dict(), "critic_target": self.critic_target.state_dict(),
             "log_alpha": self.log_alpha.detach().clone(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "alpha_opt": self.alpha_opt.state_dict(),
             "buffer": self.buffer.state_dict(), "torch_rng": torch.get_rng_state(),
             **self._loop_state(), "env": pickle_env(self._base_env),
         }
@@ -314,14 +312,33 @@ class SAC(ActorCriticAgent):
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore a :meth:`state_dict`; ValueError when it belongs to a different setup."""
         self._check_identity(state, self._identity())
+        if "alpha_opt" in state:
+            state = _merge_alpha_optimizer(state)
         self._load_networks(state, ("actor", "log_std", "critic", "critic_target"))
         try:
-            self.alpha_opt.load_state_dict(state["alpha_opt"])
             with torch.no_grad():
                 self.log_alpha.copy_(state["log_alpha"])
-        except (RuntimeError, KeyError, ValueError) as exc:
+        except (RuntimeError, KeyError) as exc:
             raise ValueError(f"checkpoint mismatch: cannot load the temperature ({exc})") \
                 from None
         self.buffer.load_state_dict(state["buffer"])
         torch.set_rng_state(state["torch_rng"])
         self._load_loop_state(state)
+
+
+def _merge_alpha_optimizer(state: Mapping[str, Any]) -> dict[str, Any]:
+    """A checkpoint of the earlier layout, where the temperature had its own Adam
+    (``state["alpha_opt"]``), in today's: its group and moments appended to ``actor_opt`` as
+    the last group (dropped when the run did not tune alpha, whose optimizer never stepped)."""
+    state = dict(state)
+    alpha_opt = state.pop("alpha_opt")
+    if not state["config"].get("autotune", True):
+        return state
+    actor_opt = state["actor_opt"]
+    n = sum(len(g["params"]) for g in actor_opt["param_groups"])
+    (group,) = alpha_opt["param_groups"]
+    moments = alpha_opt["state"]
+    state["actor_opt"] = {
+        "state": {**actor_opt["state"], **({n: moments[0]} if 0 in moments else {})},
+        "param_groups": [*actor_opt["param_groups"], {**group, "params": [n]}]}
+    return state
