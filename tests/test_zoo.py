@@ -160,27 +160,38 @@ def test_every_file_of_the_shipped_zoo_is_package_data():
     assert files and files <= shipped
 
 
-# -- the shipped zoo: the seed-0 runs of docs/methods.md's table ----------------------------------
+# -- the shipped zoo: the seed-0 runs behind the results pages ------------------------------------
 
-METHODS_PAGE = Path(__file__).parents[1] / "docs" / "results" / "methods_double_integrator.json"
+RESULTS = Path(__file__).parents[1] / "docs" / "results"
+METHODS_PAGE = RESULTS / "methods_double_integrator.json"
 
 
 def _page_seed0_runs() -> dict[str, dict]:
-    """config hash -> the page's raw record of each method's seed-0 run."""
+    """config hash -> the raw record of each seed-0 run of a page with zoo entries: the
+    smoothing-methods table's runs and section 4.3's per-seed evaluations."""
     page = json.loads(METHODS_PAGE.read_text())
-    return {r["config_hash"]: r for r in page["runs"] if r["train_seed"] == 0}
+    runs = {r["config_hash"]: {**r, "page": "docs/methods.md#results-on-the-double-integrator",
+                               "protocol": EvalProtocol(episodes=10, obs_noise=(0, 0.2))}
+            for r in page["runs"] if r["train_seed"] == 0}
+    for path in sorted((RESULTS / "dmc_4_3").glob("*/*__s0__*.json")):
+        r = json.loads(path.read_text())
+        runs[r["config_hash"]] = {**r, "page": "docs/results-paper-4.3.md", "protocol":
+                                  EvalProtocol(episodes=10, obs_noise=("paper", 0),
+                                               seed=1_000_000)}
+    return runs
 
 
 def test_the_shipped_entries_are_the_seed_0_runs_of_their_page():
-    """One entry per method of the page's table, each recording the page's own numbers of the
-    same run (its config hash), every episode of both noise levels."""
+    """One entry per seed-0 run of the pages' tables, each recording its page's own numbers of
+    the same run (its config hash), every episode of every noise level, under the page's
+    protocol."""
     runs = _page_seed0_runs()
     entries = {e.meta["config_hash"]: e for e in zoo.list_entries()}  # checksums checked
     assert set(entries) == set(runs)
     for config_hash, entry in entries.items():
-        assert entry.meta["page"] == "docs/methods.md#results-on-the-double-integrator"
+        assert entry.meta["page"] == runs[config_hash]["page"], entry.name
         assert entry.meta["results"] == runs[config_hash]["results"], entry.name
-        assert entry.protocol == EvalProtocol(episodes=10, obs_noise=(0, 0.2))
+        assert entry.protocol == runs[config_hash]["protocol"], entry.name
 
 
 def test_a_shipped_entry_evaluates_to_its_pages_number():
