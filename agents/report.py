@@ -2,6 +2,8 @@
 
 Tables (IQM with bootstrap CIs, mean ± std), probability of improvement and figures of a sweep
 written by ``agents.sweep``: :func:`agents.analysis.report.write_report`, which documents them.
+``--copy-results DIR`` copies instead the small files the numbers are made of into ``DIR``
+(:func:`agents.sweep.state.copy_results`), a directory to commit and report on later.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 
 from agents.analysis import stats
 from agents.analysis.report import write_report
+from agents.sweep.state import copy_results
 
 __all__ = ["build_parser", "main"]
 
@@ -36,6 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (0)")
     p.add_argument("--no-figures", dest="figures", action="store_false",
                    help="Markdown without figures")
+    p.add_argument("--copy-results", type=Path, default=None, metavar="DIR",
+                   help="instead of a report, copy sweep.json and each finished point's "
+                        "status, evaluation, config and eval.csv (a few KiB, no weights) into "
+                        "DIR, which this command and the paper scripts read as the sweep")
     return p
 
 
@@ -48,6 +55,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.resamples < 100:
         parser.error(f"--resamples must be >= 100, got {args.resamples}")
     try:
+        if args.copy_results is not None:
+            copied = copy_results(args.sweep_dir, args.copy_results)
+            print(f"copied the results of {len(copied)} finished point(s) to {args.copy_results}")
+            return 0
         out = write_report(args.sweep_dir, fmt=args.format, out=args.out,
                            baseline=args.baseline, confidence=args.confidence,
                            n_resamples=args.resamples, seed=args.seed, figures=args.figures)

@@ -404,6 +404,26 @@ def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path
         paper_4_3.figure([tmp_path / "clean"], tmp_path / "none.png")
 
 
+def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any) -> None:
+    """Every row of section 4.3's tables that has a result, rebuilt from the per-seed files
+    committed under docs/results/dmc_4_3/ (no runs needed), stands on the page as printed."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    committed = sorted(p for p in (REPO / "docs" / "results" / "dmc_4_3").iterdir()
+                       if (p / "sweep.json").is_file())
+    assert committed
+    text = paper_4_3.report(committed)
+    page = (REPO / "docs" / "results-paper-4.3.md").read_text()
+    scored = [line for line in text.splitlines()
+              if line.startswith("| ") and not line.startswith("| noise")
+              and line.split(" | ")[2] != "0"]  # n = 0: no run has finished yet
+    assert scored
+    missing = [line for line in scored if line not in page]
+    assert not missing, missing
+
+
 def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
                                                          monkeypatch: Any) -> None:
     import importlib

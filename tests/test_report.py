@@ -14,6 +14,7 @@ import pytest
 
 from agents.analysis import report, stats
 from agents.report import main as report_main
+from agents.sweep.state import copy_results
 
 ENV = "SmoothGym/DoubleIntegrator-v0"
 #: (row, seed) -> {noise: (return, fluctuation)}: per-run means over episodes.
@@ -119,6 +120,30 @@ def test_missing_runs_are_listed_and_left_out(tmp_path: Path) -> None:
     assert s["n"] == 2 and s["mean"] == pytest.approx(-90.0)
     md = report.markdown(data, numbers, {})
     assert "1 run(s) left out" in md and "RuntimeError: boom" in md
+
+
+def test_copied_results_report_the_same_numbers_without_the_runs(tmp_path: Path) -> None:
+    """--copy-results keeps the small files only (no progress.csv here), of the finished points
+    only, and the copy reports every number of the sweep."""
+    sweep_dir = make_sweep(tmp_path / "sweep", missing=("mlp", 1))
+    for run_dir in sweep_dir.iterdir():
+        if run_dir.is_dir():
+            (run_dir / "policy.pt").write_bytes(b"weights")
+    dest = tmp_path / "committed"
+    assert report_main([str(sweep_dir), "--copy-results", str(dest)]) == 0
+    copied = sorted(p.name for p in dest.iterdir() if p.is_dir())
+    assert len(copied) == len(SCORES) - 1 and not any("__mlp__s1__" in n for n in copied)
+    assert {f.name for f in (dest / copied[0]).iterdir()} == {"status.json", "sweep_eval.json"}
+    original, copy = report.load_sweep(sweep_dir), report.load_sweep(dest)
+    assert copy.rows == original.rows and copy.noise == original.noise
+    # the failed point was not copied: the copy lists it as not run
+    assert list(copy.missing.values()) == ["not run"]
+    assert report.compute(copy, n_resamples=200)["summaries"] == \
+        report.compute(original, n_resamples=200)["summaries"]
+    with pytest.raises(ValueError, match="holds no sweep"):
+        copy_results(tmp_path / "nowhere", tmp_path / "x")
+    with pytest.raises(ValueError, match="dest must differ"):
+        copy_results(sweep_dir, sweep_dir)
 
 
 def test_figures_are_written(tmp_path: Path) -> None:

@@ -173,7 +173,7 @@ def _page_seed0_runs() -> dict[str, dict]:
     runs = {r["config_hash"]: {**r, "page": "docs/methods.md#results-on-the-double-integrator",
                                "protocol": EvalProtocol(episodes=10, obs_noise=(0, 0.2))}
             for r in page["runs"] if r["train_seed"] == 0}
-    for path in sorted((RESULTS / "dmc_4_3").glob("*/*__s0__*.json")):
+    for path in sorted((RESULTS / "dmc_4_3").glob("*/*__s0__*/sweep_eval.json")):
         r = json.loads(path.read_text())
         runs[r["config_hash"]] = {**r, "page": "docs/results-paper-4.3.md", "protocol":
                                   EvalProtocol(episodes=10, obs_noise=("paper", 0),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -27,9 +28,12 @@ LOG_FILE = "sweep.log"
 LOCK_FILE = ".sweep.lock"
 POINT_LOCK = ".point.lock"  # held by the one process that trains the point
 
-__all__ = ["EVAL_FILE", "POINT_FILE", "STATUS_FILE", "SWEEP_FILE", "evaluation_matches",
-           "json_object", "last_step", "point_results", "point_state", "read_status",
-           "set_status"]
+__all__ = ["EVAL_FILE", "POINT_FILE", "RESULT_FILES", "STATUS_FILE", "SWEEP_FILE",
+           "copy_results", "evaluation_matches", "json_object", "last_step", "point_results",
+           "point_state", "read_status", "set_status"]
+
+#: the small files of a finished point that its numbers and evaluation curves are made of
+RESULT_FILES = (STATUS_FILE, EVAL_FILE, POINT_FILE, "config.json", "eval.csv")
 
 
 def read_status(run_dir: Path) -> dict[str, Any]:
@@ -182,3 +186,38 @@ def point_results(run_dir: Path, point: dict[str, Any]) -> dict[str, Any] | str:
                 return (f"malformed: {eval_path} results[{noise!r}] has no finite "
                         f"{metric}_mean ({value!r})")
     return result
+
+
+def copy_results(sweep_dir: str | os.PathLike[str], dest: str | os.PathLike[str]) -> list[str]:
+    """Copy what a sweep's numbers are made of into ``dest``, laid out as a sweep directory:
+    ``sweep.json`` and, for each point that counts (:func:`point_results`), its
+    :data:`RESULT_FILES` (a few KiB: no weights, no checkpoints). ``agents.report`` and the
+    paper scripts read ``dest`` as they read the sweep, so the tables can be rebuilt from a
+    clone of a repository that commits ``dest``. Returns the names of the points copied.
+
+    A point copied earlier is replaced; a point that no longer counts is left as it is.
+    """
+    sweep_dir, dest = Path(sweep_dir), Path(dest)
+    if not (sweep_dir / SWEEP_FILE).is_file():
+        raise ValueError(f"{sweep_dir} holds no sweep ({SWEEP_FILE} missing)")
+    sweep = json_object(sweep_dir / SWEEP_FILE)
+    if isinstance(sweep, str):
+        raise ValueError(sweep)
+    if not isinstance(sweep.get("points"), list):
+        raise ValueError(f"{sweep_dir / SWEEP_FILE}: no list of points")
+    if dest.resolve() == sweep_dir.resolve():
+        raise ValueError(f"dest must differ from the sweep directory {sweep_dir}")
+    dest.mkdir(parents=True, exist_ok=True)
+    copied = []
+    for point in sweep["points"]:
+        run_dir = sweep_dir / point["name"]
+        if isinstance(point_results(run_dir, point), str):
+            continue
+        out = dest / point["name"]
+        out.mkdir(exist_ok=True)
+        for name in RESULT_FILES:
+            if (run_dir / name).is_file():
+                shutil.copyfile(run_dir / name, out / name)
+        copied.append(point["name"])
+    shutil.copyfile(sweep_dir / SWEEP_FILE, dest / SWEEP_FILE)
+    return copied
