@@ -8,7 +8,9 @@ Two kinds of kill, both on a real training process (tiny budget, CPU):
   inside the write of policy.pt, the hand-over to checkpoint.prev.pt, or checkpoint.pt;
 * external: ``kill -9`` from the test after a random delay;
 
-each for TD3, SAC and PPO (PPO on two sub-envs of the native vector env, observation noise on).
+every kind of injected kill on TD3 (the checkpoint writer is every algorithm's), and one injected
+and one external kill for each of TD3, SAC and PPO (PPO on two sub-envs of the native vector env,
+observation noise on).
 
 Then ``--resume`` (or, with no checkpoint yet, a fresh start: the documented way out) runs to the
 end, and the result must equal the uninterrupted run's: every network weight bit for bit, the
@@ -205,10 +207,11 @@ def test_kill_inside_checkpointing_then_resume_equals_uninterrupted(tmp_path, re
 @pytest.mark.slow
 @pytest.mark.parametrize(("actor", "plan"), SLOW_CASES,
                          ids=[f"{a}-save{p['save']}-call{p['call']}" for a, p in SLOW_CASES])
-@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
-def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, reference, algo,
-                                                               actor, plan):
-    _kill_and_resume(tmp_path, reference, actor, plan, algo)
+def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, reference, actor, plan):
+    """Every kind of injected kill, on TD3: the points are those of the checkpoint writer
+    (``agents.runs.checkpoint``), which every algorithm shares; each algorithm's own state is
+    checked by the injected kill above and the external kills below."""
+    _kill_and_resume(tmp_path, reference, actor, plan, "td3")
 
 
 @pytest.mark.slow
