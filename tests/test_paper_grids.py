@@ -88,6 +88,99 @@ def test_paper_4_2_spec_is_table_10_with_the_presets() -> None:
         {"init_errors": [0, 0, 0, 0]}
 
 
+#: The section 4.3 / 4.4 specs beyond the first four grids: spec -> (the grid whose protocol
+#: (budget, training noise, [eval]) it keeps, its rows).
+REMAINING = {
+    "dmc_methods_reacher": ("dmc_reacher_noise", ["mlp", "caps", "l2c2", "mlp-sn", "lipsnet++",
+                                                  "action-penalty", "action-filter"]),
+    "dmc_methods_cartpole": ("dmc_cartpole_noise", ["mlp", "caps", "l2c2", "lipsnet++",
+                                                    "action-penalty", "action-filter"]),
+    "dmc_reacher_mlp_sn": ("dmc_reacher_clean", ["mlp", "mlp-sn 5.0", "mlp-sn 5.5",
+                                                 "mlp-sn 5.8", "mlp-sn 6.0"]),
+    "dmc_cartpole_reward_penalty": ("dmc_cartpole_clean", [
+        "mlp", "action-penalty alpha=0.01", "action-penalty alpha=0.1", "action-penalty alpha=1"]),
+    "dmc_cartpole_learning_starts": ("dmc_cartpole_clean", ["mlp", "mlp learning_starts=25000"]),
+    "dmc_cheetah_noise": ("dmc_reacher_noise", ["mlp", "lipsnet-l", "lipsnet-g"]),
+    "dmc_cheetah_clean": ("dmc_reacher_clean", ["mlp", "lipsnet-l", "lipsnet-g"]),
+    "dmc_walker_noise": ("dmc_reacher_noise", ["mlp", "lipsnet-l", "lipsnet-g"]),
+    "dmc_walker_clean": ("dmc_reacher_clean", ["mlp", "lipsnet-l", "lipsnet-g"]),
+    "humanoid": ("dmc_reacher_clean", ["mlp", "lipsnet-l"]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REMAINING))
+def test_remaining_4_3_and_4_4_specs_keep_the_grids_protocol(name: str) -> None:
+    """Table 13's TD3, 5 seeds per row trained as one population, and the budget, training
+    noise and [eval] of the grid they stand beside (cheetah, walker, Humanoid: 1M steps)."""
+    from agents.algorithms.td3 import TD3Config
+    from agents.sweep.groups import population_groups
+
+    other, labels = REMAINING[name]
+    s, like = sweep.load_spec(SPECS / f"{name}.toml"), sweep.load_spec(SPECS / f"{other}.toml")
+    assert sorted({p.label for p in s.points}) == sorted(labels) and s.baseline == "mlp"
+    groups = population_groups([(p, "new") for p in s.points], s.population_size)
+    assert [([p.label for p in g], [p.seed for p in g]) for g in groups] == \
+        [([label] * 5, [0, 1, 2, 3, 4]) for label in labels]
+    budget = like.points[0].total_steps if name.startswith(("dmc_methods", "dmc_cartpole",
+                                                             "dmc_reacher")) else 1_000_000
+    table_13 = TD3Config().to_dict()
+    for p in s.points:
+        run = resolved(p)
+        warm_up = {"learning_starts": 25_000} if "learning_starts" in p.label else {}
+        assert run.algo == "td3" and run.algo_config.to_dict() == {**table_13, **warm_up}
+        assert run.total_steps == budget and run.eval_every == 10_000
+        assert run.obs_noise == resolved(like.points[0]).obs_noise
+        assert p.eval == like.points[0].eval
+        if p.label == "lipsnet-l":  # the env presets: K_init 50, table 14's lambda
+            lam = {"SmoothGym/CheetahRun-v0": 1e-7}.get(p.env, 1e-5)
+            assert (run.actor_options["k_init"], run.actor_options["penalty"]) == (50.0, lam)
+
+
+@pytest.mark.parametrize(("name", "other"), [
+    (name, other) for name, (other, _) in REMAINING.items()
+    if name.startswith(("dmc_methods", "dmc_cartpole", "dmc_reacher"))])
+def test_baseline_rows_are_the_first_grids_mlp_points(name: str, other: str) -> None:
+    """The MLP rows are the first grids' MLP points (the same names, hashes and [eval]), so
+    their finished points copied in are done, as the specs' headers say."""
+    mlp = [p for p in sweep.load_spec(SPECS / f"{name}.toml").points if p.label == "mlp"]
+    first = [p for p in sweep.load_spec(SPECS / f"{other}.toml").points if p.label == "mlp"]
+    assert [(p.name, p.config_hash, p.eval) for p in mlp] == \
+        [(p.name, p.config_hash, p.eval) for p in first] and len(mlp) == 5
+
+
+def test_remaining_4_3_specs_set_the_documented_constants() -> None:
+    """CAPS's sigma at table 15's level, table 18's layer norms, table 16's alphas, the other
+    methods' documented defaults."""
+    def rows(name: str) -> dict[str, Any]:
+        return {p.label: resolved(p) for p in sweep.load_spec(SPECS / f"{name}.toml").points
+                if p.seed == 0}
+
+    def method(run: Any) -> tuple[str, dict[str, Any]]:
+        (spec,) = run.methods
+        return spec.name, dict(spec.options)
+
+    reacher, cartpole = rows("dmc_methods_reacher"), rows("dmc_methods_cartpole")
+    for runs, sigma in ((reacher, 0.001), (cartpole, 0.2)):
+        assert method(runs["caps"]) == ("caps", {"lambda_t": 0.1, "lambda_s": 0.5,
+                                                 "sigma": sigma})
+        assert method(runs["l2c2"])[1] == {"lambda_min": 1e-5, "lambda_max": 1e-3,
+                                           "scale": 1.0, "critic_gain": 1.0}
+        name, opts = method(runs["lipsnet++"])
+        assert (opts["history"], opts["hidden_sizes"], opts["filter_penalty"],
+                opts["jacobian_penalty"]) == (20, [64, 64], 0.1, 1e-3)
+        assert method(runs["action-penalty"]) == ("action-penalty", {"alpha": 0.1})
+        assert method(runs["action-filter"]) == ("action-filter", {"beta": 0.5,
+                                                                   "observe": True})
+        assert runs["mlp"].methods == () and runs["mlp"].actor == "mlp"
+    assert reacher["mlp-sn"].actor_options["layer_norms"] == [5.8, 5.8, 5.8]
+    for label, run in rows("dmc_reacher_mlp_sn").items():
+        if label != "mlp":
+            assert run.actor_options["layer_norms"] == [float(label.split()[1])] * 3
+    penalty = rows("dmc_cartpole_reward_penalty")
+    assert sorted(method(r)[1]["alpha"] for label, r in penalty.items() if label != "mlp") == \
+        [0.01, 0.1, 1.0]
+
+
 # -- [eval] env_kwargs in a spec ----------------------------------------------------------------
 
 TINY_TRAIN = f"""
