@@ -93,6 +93,7 @@ nav:
       - Paper section 4.1: results-paper-4.1.md
       - Paper section 4.2: results-paper-4.2.md
       - Paper section 4.3: results-paper-4.3.md
+      - Paper section 4.4: results-paper-4.4.md
       - SAC and PPO: results-sac-ppo.md
   - Benchmarks: benchmarks.md
   - API reference:
