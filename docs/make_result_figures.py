@@ -11,7 +11,9 @@ script kept (``.npz``), with the colours of ``agents.analysis.colors``:
 - ``infadp_lqr_ratio.png`` (model_based.md): ``benchmarks/infadp_lqr.py --summary ... --plot``
   of ``docs/results/infadp_lqr_{linear60k,n10_v256}_s*.json``;
 - ``paper42_full/*.png`` (results-paper-4.2.md, the paper-budget grid): ``benchmarks/
-  paper_figures.py redraw`` of their ``.npz``.
+  paper_figures.py redraw`` of their ``.npz``;
+- ``paper42_lipsnet_g_k.png`` (results-paper-4.2.md, LipsNet-G's K over training):
+  ``benchmarks/paper_4_2.py ktrace --from-json docs/results/paper_4_2_lipsnet_g/k_traces.json``.
 
 The other figures need the runs or policies they were drawn from (their pages name the
 commands): ``learning_sanity.png``, ``actors_rollouts.png``, ``paper41_fig2.png`` and the
@@ -81,6 +83,9 @@ def main() -> None:
     full = FIGURES / "paper42_full"
     run("benchmarks/paper_figures.py", "redraw", *map(str, sorted(full.glob("*.npz"))),
         "--setting", PAPER42_SETTING, "--out", str(full))
+    run("benchmarks/paper_4_2.py", "ktrace", "--from-json",
+        str(RESULTS / "paper_4_2_lipsnet_g" / "k_traces.json"),
+        "--out", str(FIGURES / "paper42_lipsnet_g_k.png"))
     print(f"wrote the figures under {FIGURES}")
 
 
