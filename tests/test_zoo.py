@@ -14,6 +14,7 @@ from agents.evaluate import main as evaluate_main
 from agents.export import main as export_main
 from agents.runs import EvalProtocol, evaluate_run
 from agents.sweep.cli import main as sweep_main
+from agents.sweep.spec import eval_protocol
 from agents.train import main as train_main
 from agents.zoo import main as zoo_main
 
@@ -164,20 +165,23 @@ def test_every_file_of_the_shipped_zoo_is_package_data():
 
 RESULTS = Path(__file__).parents[1] / "docs" / "results"
 METHODS_PAGE = RESULTS / "methods_double_integrator.json"
+#: the committed copies of sweeps (agents.report --copy-results) whose seed-0 runs are entries
+COMMITTED_SWEEPS = {"dmc_4_3": "docs/results-paper-4.3.md",
+                    "paper_4_2_zoo": "docs/results-paper-4.2.md"}
 
 
 def _page_seed0_runs() -> dict[str, dict]:
     """config hash -> the raw record of each seed-0 run of a page with zoo entries: the
-    smoothing-methods table's runs and section 4.3's per-seed evaluations."""
+    smoothing-methods table's runs and the committed sweeps' per-seed evaluations (each under
+    its sweep's protocol)."""
     page = json.loads(METHODS_PAGE.read_text())
     runs = {r["config_hash"]: {**r, "page": "docs/methods.md#results-on-the-double-integrator",
                                "protocol": EvalProtocol(episodes=10, obs_noise=(0, 0.2))}
             for r in page["runs"] if r["train_seed"] == 0}
-    for path in sorted((RESULTS / "dmc_4_3").glob("*/*__s0__*/sweep_eval.json")):
-        r = json.loads(path.read_text())
-        runs[r["config_hash"]] = {**r, "page": "docs/results-paper-4.3.md", "protocol":
-                                  EvalProtocol(episodes=10, obs_noise=("paper", 0),
-                                               seed=1_000_000)}
+    for results, page in COMMITTED_SWEEPS.items():
+        for path in sorted((RESULTS / results).glob("**/*__s0__*/sweep_eval.json")):
+            r = json.loads(path.read_text())
+            runs[r["config_hash"]] = {**r, "page": page, "protocol": eval_protocol(r["protocol"])}
     return runs
 
 
