@@ -497,7 +497,10 @@ def ray_address() -> Any:
     saved = dict(os.environ)
     os.environ.update(_env())  # the runtime's workers inherit it: this tree, one thread
     os.environ.pop("RAY_ADDRESS", None)  # a runtime of the test's own, not one of the machine's
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    os.environ.pop("RAY_worker_niceness", None)
+    from agents.sweep.backends import start_local_ray
+
+    start_local_ray(2)  # the runtime --backend ray starts
     try:
         yield ray.get_runtime_context().gcs_address
     finally:
@@ -508,6 +511,10 @@ def ray_address() -> Any:
 
 def test_ray_sweep_killed_and_rerun_matches_local(ray_address: str, spec_file: Path,
                                                   local_sweep: Path, tmp_path: Path) -> None:
+    import ray
+
+    # the runtime's workers run at the driver's priority, not Ray's default +15
+    assert ray.get(ray.remote(lambda: os.nice(0)).remote()) == os.nice(0)
     out = tmp_path / "sweep"
     before = run_and_kill([str(spec_file), "--out", str(out), "--backend", "ray",
                            "--address", ray_address], out)

@@ -143,6 +143,23 @@ def _ray_run_task(task: Mapping[str, Any]) -> list[dict[str, Any]]:
     return run_task(task)
 
 
+def start_local_ray(num_cpus: int) -> None:
+    """Start a local Ray runtime of ``num_cpus`` CPUs whose workers run at this process's
+    priority.
+
+    Ray raises its workers' niceness by 15 by default, to keep its own daemons responsive. A
+    sweep's workers are the sweep's work: at +15 every other busy process of the machine takes
+    their CPU first (on this project's shared 2-core machine a tiny sweep's points trained 8x
+    slower than under the local backend). So the runtime started here leaves their niceness
+    as it is, as Ray's job manager does for jobs (``RAY_worker_niceness=0``; a value the user
+    set wins).
+    """
+    import ray
+
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+
+
 class RayBackend:
     """Ray core tasks: one task per point with its CPU / GPU request.
 
@@ -159,11 +176,10 @@ class RayBackend:
         self.ray = ray
         self.own = False
         if not ray.is_initialized():
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if address:
-                ray.init(address=address, **kwargs)
+                ray.init(address=address, include_dashboard=False, log_to_driver=False)
             else:
-                ray.init(num_cpus=workers, **kwargs)
+                start_local_ray(workers)
             self.own = True
         self.remote = ray.remote(_ray_run_task).options(num_cpus=cpus, num_gpus=gpus,
                                                           max_retries=0)
