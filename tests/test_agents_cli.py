@@ -163,6 +163,7 @@ def test_resume_drops_progress_rows_after_the_checkpoint(tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.slow
 def test_signal_checkpoints_then_resume_works(sig: signal.Signals, tmp_path: Path) -> None:
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "agents.train",

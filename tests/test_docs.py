@@ -331,3 +331,13 @@ def test_no_page_prints_a_95_percent_ci_over_fewer_than_five_values() -> None:
                 if small and not any("range" in h for h in head):
                     bad.append(f"{path.relative_to(REPO)}: {' | '.join(row[:3])}")
     assert not bad, "\n".join(bad)
+
+
+def test_ci_runs_the_readme_test_command_and_the_slow_set_it_leaves_out() -> None:
+    readme = (REPO / "README.md").read_text()
+    ci = (REPO / ".ci" / "run").read_text().splitlines()
+    setup = next(line for line in readme.splitlines() if "pip install torch==2.13.0" in line
+                 and "pytest" in line)
+    command = "python -m pytest" + setup.split("python -m pytest", 1)[1]
+    assert command == 'python -m pytest -q -n auto -m "not slow"'
+    assert command in ci and "python -m pytest -q -n auto -m slow" in ci

@@ -35,6 +35,9 @@ import torch
 
 from agents.runs.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, load_file
 
+# Each case trains, kills and resumes real processes: the slow set (pytest -m slow; CI runs it).
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 ENV = "SmoothGym/DoubleIntegrator-v0"
 STEPS, EVERY = 400, 100  # checkpoints at 100, 200, 300 and the final one
@@ -204,7 +207,6 @@ def test_kill_inside_checkpointing_then_resume_equals_uninterrupted(tmp_path, re
     _kill_and_resume(tmp_path, reference, "mlp", plan, algo)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(("actor", "plan"), SLOW_CASES,
                          ids=[f"{a}-save{p['save']}-call{p['call']}" for a, p in SLOW_CASES])
 def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, reference, actor, plan):
@@ -214,7 +216,6 @@ def test_kill_at_more_points_then_resume_equals_uninterrupted(tmp_path, referenc
     _kill_and_resume(tmp_path, reference, actor, plan, "td3")
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
 def test_external_kill_at_random_times_then_resume(tmp_path, reference, algo):
     """kill -9 from outside after a random delay, twice (once during the resumed run)."""

@@ -192,6 +192,7 @@ def test_an_unfinished_run_says_so_in_the_table_json_and_export(tmp_path: Path) 
 # -- what a killed export leaves -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_killed_export_leaves_one_temp_file_that_the_next_export_removes(
         run_copy: Path, tmp_path: Path) -> None:
     out = tmp_path / "policy.pt2"

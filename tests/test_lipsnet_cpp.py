@@ -31,6 +31,8 @@ pytestmark = [
     # one test worker (pytest -n with --dist loadgroup) builds the node while the others run
     # other tests, instead of waiting for its build lock
     pytest.mark.xdist_group("lipsnet-cpp"),
+    # building the node takes 30-60 s of a core on a fresh machine: the slow set (-m slow)
+    pytest.mark.slow,
 ]
 
 

@@ -49,8 +49,9 @@ def same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
 
 
 @pytest.mark.parametrize(("actor", "methods"), [
-    ("mlp", ()), ("lipsnet-l", ()), ("lipsnet-g", ("caps",)), ("lipsnet-l", ("l2c2",)),
-    ("mlp", ("grad-caps", "action-filter")),
+    ("mlp", ()), *(pytest.param(a, m, marks=pytest.mark.slow) for a, m in [
+        ("lipsnet-l", ()), ("lipsnet-g", ("caps",)), ("lipsnet-l", ("l2c2",)),
+        ("mlp", ("grad-caps", "action-filter"))]),
 ])
 def test_a_population_of_one_is_the_single_run_bit_for_bit(actor: str,
                                                            methods: tuple[str, ...]) -> None:
@@ -60,6 +61,7 @@ def test_a_population_of_one_is_the_single_run_bit_for_bit(actor: str,
     assert pop.members[0].n_updates == single.n_updates == 1100  # from step 150, 50 per 50
 
 
+@pytest.mark.slow
 def test_a_member_does_not_depend_on_the_others() -> None:
     """Changing member 1's seed and learning rates leaves member 0 unchanged, bit for bit."""
     a = TD3Population(members([3, 4], "lipsnet-l", ("caps",))).learn(500)
@@ -170,6 +172,7 @@ def _agents(root: Path) -> list[dict]:
             for s in (0, 1, 2)]
 
 
+@pytest.mark.slow
 def test_a_killed_population_resumes_exactly(tmp_path: Path) -> None:
     """kill -9 at a random moment after the second checkpoint round, then resume: every
     member ends where the uninterrupted population ends (networks, optimizers, buffers)."""

@@ -133,6 +133,7 @@ def test_a_member_does_not_depend_on_the_others(make: Any, actor: str) -> None:
     assert all(same(state(x), state(y)) for x, y in zip(a.members, again.members, strict=True))
 
 
+@pytest.mark.slow
 def test_an_mlp_sn_member_is_its_single_run_to_rounding() -> None:
     """MLP-SN: each member's spectral norm runs its own power iteration, member by member
     (:class:`~agents.algorithms.population.StackedActor`); the stacked weights' gradients round
@@ -239,6 +240,7 @@ def _spil_script(root: Path, total: int) -> str:
         f"progress=False, tensorboard=False)\n")
 
 
+@pytest.mark.slow
 def test_a_killed_spil_population_resumes_exactly(tmp_path: Path) -> None:
     """kill -9 after the second checkpoint round, then resume: every member ends where the
     uninterrupted population ends (networks, optimizers and their scheduled rates, buffers,

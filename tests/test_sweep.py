@@ -379,6 +379,7 @@ def local_sweep(spec_file: Path, tmp_path_factory: pytest.TempPathFactory) -> Pa
     return out
 
 
+@pytest.mark.slow
 def test_local_sweep_killed_and_rerun(local_sweep: Path, spec_file: Path,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     # a third run has nothing left to do and changes nothing
@@ -397,6 +398,7 @@ def test_local_sweep_killed_and_rerun(local_sweep: Path, spec_file: Path,
         assert line.count("(n=2, range)") == 2
 
 
+@pytest.mark.slow
 def test_changed_evaluation_protocol_reevaluates_only(local_sweep: Path, tmp_path: Path,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     import shutil
@@ -509,6 +511,7 @@ def ray_address() -> Any:
         os.environ.update(saved)
 
 
+@pytest.mark.slow
 def test_ray_sweep_killed_and_rerun_matches_local(ray_address: str, spec_file: Path,
                                                   local_sweep: Path, tmp_path: Path) -> None:
     import ray
@@ -533,6 +536,7 @@ def _gone(pid: int) -> bool:
     return state in ("Z", "X")
 
 
+@pytest.mark.slow
 def test_workers_stop_when_their_driver_is_killed(tmp_path: Path) -> None:
     """SIGKILL reaches the driver alone: its worker notices, checkpoints and stops."""
     spec = write_spec(tmp_path, 'name = "orphan"\n[grid]\nseed = [0]\n'

@@ -122,6 +122,7 @@ def _run_and_kill(spec: Path, out: Path, members: list[str]) -> None:
         proc.wait()
 
 
+@pytest.mark.slow
 def test_a_sweep_trains_populations_and_resumes_them_after_a_kill(tmp_path: Path) -> None:
     """Seeds 0 and 1 train as one population, seed 2 alone; killed mid-way and rerun, each
     point ends where the uninterrupted population (or single run) ends, bit for bit, and
