@@ -13,7 +13,9 @@ paper::
 the final and the best (``best/``) policies, our IQM [95 % CI] and mean ± std over seeds
 (``agents.analysis.stats``, as ``agents.report``) beside the paper's mean ± std where the
 setting is the paper's (trained and evaluated with table 15's noise: tables 5 and 6; trained
-and evaluated without noise: tables 3 and 4). ``figure`` draws figure 11's layout from the
+and evaluated without noise: tables 3 and 4; and for the rows of appendix I's and J's grids,
+``dmc_cartpole_reward_penalty.toml`` and ``dmc_reacher_mlp_sn.toml``, tables 16 and 18).
+``figure`` draws figure 11's layout from the
 grids trained with noise (evaluated with it): per task, each actor's IQM return and
 fluctuation ratio with its interval, beside the paper's means (tables 5 and 6). Scores per
 run: means over its evaluation episodes of the episode return (sum of the 1000 rewards) and
@@ -76,6 +78,22 @@ PAPER = {
 }
 
 
+#: Appendix I's table 16 (cartpole, no noise: the action-rate reward penalty) and appendix J's
+#: table 18 (reacher, no noise: MLP-SN's per-layer norms), by the rows of
+#: ``benchmarks/sweeps/dmc_cartpole_reward_penalty.toml`` and ``dmc_reacher_mlp_sn.toml``;
+#: their MLP and LipsNet rows are tables 3 and 4's.
+APPENDIX = {
+    "cartpole": {"action-penalty alpha=0.01": ("825 ± 0.5", "0.27 ± 0.01"),
+                 "action-penalty alpha=0.1": ("819 ± 0.8", "0.21 ± 0.01"),
+                 "action-penalty alpha=1": ("13 ± 0.5", "0.02 ± 0.00")},
+    "reacher": {"mlp-sn 5.0": ("760 ± 381", "0.01 ± 0.00"),
+                "mlp-sn 5.5": ("831 ± 102", "0.01 ± 0.00"),
+                "mlp-sn 5.8": ("954 ± 10", "0.08 ± 0.05"),
+                "mlp-sn 6.0": ("967 ± 28", "0.13 ± 0.08")},
+}
+APPENDIX_TABLES = {"cartpole": "16", "reacher": "18"}
+
+
 def setting(train_noise: object) -> str:
     """``"noise"`` for the grids trained with table 15's noise, ``"clean"`` without noise."""
     return "clean" if train_noise in (0, 0.0, None) else "noise"
@@ -87,7 +105,9 @@ def paper_for(env: str, train_noise: object
     and evaluated with table 15's noise (``"paper"``, whose :func:`noise_value` is None), or
     trained and evaluated without noise; None elsewhere."""
     trained = setting(train_noise)
-    cells = PAPER[trained].get(TASKS.get(env, ""), {})
+    task = TASKS.get(env, "")
+    cells = {**PAPER[trained].get(task, {}),
+             **(APPENDIX.get(task, {}) if trained == "clean" else {})}
 
     def cell(actor: str, noise: float | None) -> tuple[str, str] | None:
         evaluated = "noise" if noise is None else "clean" if noise == 0 else "other"
@@ -105,13 +125,17 @@ def report(sweep_dirs: list[Path]) -> str:
             trained = ("with table 15's noise" if setting(group.train_noise) == "noise"
                        else "without noise")
             tables = "5 and 6" if setting(group.train_noise) == "noise" else "3 and 4"
+            task = TASKS[group.env]
+            if tables == "3 and 4" and set(group.actors) & set(APPENDIX.get(task, {})):
+                tables += f"; table {APPENDIX_TABLES[task]}"
             lines += [f"### TD3 on {group.env} ({TASKS[group.env]}), trained {trained} "
                       f"(paper tables {tables})", "", describe(sweep, group), "",
                       *table(sweep, group, actors=ACTORS,
                              paper=paper_for(group.env, group.train_noise), digits=DIGITS),
                       ""]
     lines += [FOOTNOTE, "", "*Paper: tables 3-6 (TD3, mean ± std over 5 rounds of the best "
-                            "policies); its cells stand beside ours where the setting is the "
+                            "policies), and tables 16 and 18 (appendices I and J) for their "
+                            "rows; its cells stand beside ours where the setting is the "
                             "paper's (evaluation noise 'paper' for the grids trained with it, "
                             "0 for those trained without).*"]
     return "\n".join(lines) + "\n"

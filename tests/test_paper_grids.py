@@ -530,6 +530,37 @@ def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path
         paper_4_3.figure([tmp_path / "clean"], tmp_path / "none.png")
 
 
+def test_4_3_tables_set_tables_16_and_18_beside_their_rows(tmp_path: Path,
+                                                           monkeypatch: Any) -> None:
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    protocol = {"episodes": 2, "obs_noise": [0], "seed": 1000000}
+    for env, row, table_no in (("SmoothGym/CartpoleSwingup-v0", "action-penalty alpha=0.1", 16),
+                               ("SmoothGym/ReacherEasy-v0", "mlp-sn 5.8", 18)):
+        task = paper_4_3.TASKS[env]
+        root = tmp_path / task
+        synthetic_sweep(root, env, ["mlp", row, "caps"], 5, protocol, 0,
+                        np.random.default_rng(4),
+                        variants={"mlp": "mlp", row: "mlp-sn" if "sn" in row else "mlp",
+                                  "caps": "mlp"})
+        methods = {"caps": "caps", "action-penalty alpha=0.1": "action-penalty:alpha=0.1"}
+        sweep_json = json.loads((root / "sweep.json").read_text())
+        for p in sweep_json["points"]:  # the method rows, as the specs write them
+            if p["label"] in methods:
+                p["options"]["method"] = methods[p["label"]]
+        (root / "sweep.json").write_text(json.dumps(sweep_json))
+        text = paper_4_3.report([root])
+        assert f"(paper tables 3 and 4; table {table_no})" in text
+        got = rows(text)
+        assert (got[("0", row)][3], got[("0", row)][6]) == paper_4_3.APPENDIX[task][row]
+        assert (got[("0", "mlp")][3], got[("0", "mlp")][6]) == \
+            paper_4_3.PAPER["clean"][task]["mlp"]
+        # a method row the paper does not report: no paper cell, not the MLP's
+        assert (got[("0", "caps")][3], got[("0", "caps")][6]) == ("-", "-")
+
+
 def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any) -> None:
     """Every row of section 4.3's tables that has a result, rebuilt from the per-seed files
     committed under docs/results/dmc_4_3/ (no runs needed), stands on the page as printed."""

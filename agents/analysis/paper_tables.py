@@ -56,6 +56,7 @@ class Group:
     train_noise: Any
     actors: dict[str, str] = field(default_factory=dict)  # actor or variant -> the row label
     actor_of: dict[str, str] = field(default_factory=dict)  # actor or variant -> its actor
+    smoothed: set[str] = field(default_factory=set)  # rows trained with a smoothing method
     steps: set[int] = field(default_factory=set)
     seeds: set[int] = field(default_factory=set)
     algos: set[str] = field(default_factory=set)  # agents.train --algo of its points
@@ -94,6 +95,8 @@ def load(sweep_dir: str | Path) -> Sweep:
         # a row is named by its actor, or by its variant's label (several rows per actor)
         actor = p["label"] if "variant" in p.get("axes", {}) else str(opts.get("actor", "mlp"))
         g.actor_of[actor] = str(opts.get("actor", "mlp"))
+        if opts.get("method") or opts.get("methods"):
+            g.smoothed.add(actor)
         if g.actors.setdefault(actor, p["label"]) != p["label"]:
             raise ValueError(
                 f"{sweep_dir}: rows {g.actors[actor]!r} and {p['label']!r} are both actor "
@@ -181,7 +184,9 @@ def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
           digits: Mapping[str, int], references: Sequence[Reference] = ()) -> list[str]:
     """One paper-format table (Markdown lines): rows (noise, actor), ours beside the paper's.
 
-    ``paper(actor, noise)`` gives the paper's (return, fluctuation) strings or None.
+    ``paper(actor, noise)`` gives the paper's (return, fluctuation) strings or None; it is
+    asked for the row's own label first, then (for a row without a smoothing method) for the
+    paper's name of the row's actor.
     """
     data = sweep.data
     present = [a for a in actors if a in group.actors] + \
@@ -212,7 +217,11 @@ def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
                 continue  # no best/ policies
             n = max((s.n for s in sums.values() if s is not None), default=0)
             cells = [f"| {noise} | {actor}{' (best)' if best else ''} | {n} |"]
-            theirs = paper(paper_actor(group.actor_of[actor]), noise_value(noise))
+            # a row the paper names itself (appendix tables), else its actor's row, unless a
+            # smoothing method changed it
+            theirs = paper(actor, noise_value(noise))
+            if theirs is None and actor not in group.smoothed:
+                theirs = paper(paper_actor(group.actor_of[actor]), noise_value(noise))
             for i, (metric, _) in enumerate(METRICS):
                 s = sums[metric]
                 ours = fmt_mean(s.mean, s.std, digits[metric]) if s else "-"
