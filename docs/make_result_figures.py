@@ -1,8 +1,8 @@
 """Draw the results pages' figures again from the data committed beside them.
 
-Run: ``python docs/make_result_figures.py`` (needs the ``report`` extra). No training and no
-saved policy: each figure comes from numbers in ``docs/results/`` or from the arrays its
-script kept (``.npz``), with the colours of ``agents.analysis.colors``:
+Run: ``python docs/make_result_figures.py`` (needs the ``report`` extra). No training: each
+figure comes from numbers in ``docs/results/``, the arrays its script kept (``.npz``) or the
+model zoo's saved actors, with the colours of ``agents.analysis.colors``:
 
 - ``actors_noise.png``, ``actors_pareto.png`` (results-actors.md): ``agents.report``'s noise
   and Pareto figures from its JSON, ``docs/results/actors_double_integrator.json``;
@@ -14,6 +14,9 @@ script kept (``.npz``), with the colours of ``agents.analysis.colors``:
   paper_figures.py redraw`` of their ``.npz``;
 - ``paper42_lipsnet_g_k.png`` (results-paper-4.2.md, LipsNet-G's K over training):
   ``benchmarks/paper_4_2.py ktrace --from-json docs/results/paper_4_2_lipsnet_g/k_traces.json``.
+- ``paper43_fig11_reacher.png`` and ``paper43_fig10_reacher.png`` (results-paper-4.3.md):
+  ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_reacher_noise`` and
+  ``landscape`` of the page's two seed-0 zoo entries (their saved actors).
 
 The other figures need the runs or policies they were drawn from (their pages name the
 commands): ``learning_sanity.png``, ``actors_rollouts.png``, ``paper41_fig2.png`` and the
@@ -86,6 +89,12 @@ def main() -> None:
     run("benchmarks/paper_4_2.py", "ktrace", "--from-json",
         str(RESULTS / "paper_4_2_lipsnet_g" / "k_traces.json"),
         "--out", str(FIGURES / "paper42_lipsnet_g_k.png"))
+    run("benchmarks/paper_4_3.py", "figure", str(RESULTS / "dmc_4_3" / "dmc_reacher_noise"),
+        "--out", str(FIGURES / "paper43_fig11_reacher.png"))
+    zoo = REPO / "agents" / "model_zoo"
+    run("benchmarks/paper_4_3.py", "landscape", str(zoo / "dmc-reacher-noise-td3-250k-mlp-s0"),
+        str(zoo / "dmc-reacher-noise-td3-250k-lipsnet-l-s0"),
+        "--out", str(FIGURES / "paper43_fig10_reacher.png"))
     print(f"wrote the figures under {FIGURES}")
 
 
