@@ -256,15 +256,12 @@ def k_traces(sweep_dir: Path, every: int = 2000) -> list[dict[str, Any]]:
     """LipsNet-G's ``k_mean`` over env steps of every LipsNet-G point of a sweep that has a
     ``progress.csv`` (finished or not): ``{"env", "label", "seed", "step", "k"}`` per run,
     the first logged episode at or past each multiple of ``every`` steps."""
-    from agents.sweep import SWEEP_FILE
+    from agents.sweep.state import read_sweep
 
-    path = sweep_dir / SWEEP_FILE
-    if not path.is_file():
-        raise ValueError(f"{sweep_dir} holds no sweep ({SWEEP_FILE} missing)")
     traces = []
-    for p in json.loads(path.read_text())["points"]:
+    for p in read_sweep(sweep_dir)["points"]:
         progress = sweep_dir / p["name"] / "progress.csv"
-        if not str(p["options"].get("actor", "")).startswith("lipsnet-g") or \
+        if not str(p.get("options", {}).get("actor", "")).startswith("lipsnet-g") or \
                 not progress.is_file():
             continue
         steps, ks, mark = [], [], 0

@@ -466,7 +466,7 @@ def test_4_2_k_traces_keep_lipsnet_g_s_k_every_n_steps_and_redraw_from_json(
         scripts: Any, tmp_path: Path) -> None:
     _, paper_4_2 = scripts
     env = "SmoothGym/VehicleSine-v0"
-    points = [{"name": f"p{i}", "env": env, "label": label, "seed": i,
+    points = [{"name": f"p{i}", "env": env, "label": label, "seed": i, "eval": {},
                "options": {"actor": actor}} for i, (label, actor) in
               enumerate([("fast", "lipsnet-g-env"), ("slow", "lipsnet-g-env"),
                          ("mlp", "mlp")])]

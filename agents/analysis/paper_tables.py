@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from agents.analysis import stats
-from agents.analysis.report import SWEEP_FILE, SweepData, best_row, load_sweep
+from agents.analysis.report import SweepData, best_row, load_sweep
 from agents.runs.evaluate import EvalProtocol
+from agents.sweep.state import read_sweep
 
 REFERENCES = "references"
 #: Display names of the paper's actors; an ``-env`` actor is the same LipsNet in env units.
@@ -84,7 +85,7 @@ def load(sweep_dir: str | Path) -> Sweep:
     rows are not one per (env, training noise, actor or variant)."""
     sweep_dir = Path(sweep_dir)
     data = load_sweep(sweep_dir)  # ValueError naming the directory if there is no sweep
-    points = json.loads((sweep_dir / SWEEP_FILE).read_text())["points"]
+    points = read_sweep(sweep_dir)["points"]
     groups: dict[tuple[str, str], Group] = {}
     protocol: dict[str, dict[str, Any]] = {}
     for p in points:

@@ -49,8 +49,7 @@ from agents.analysis.curves import (  # noqa: F401  (band, moving_mean: their fo
     learning_curves,
     moving_mean,
 )
-from agents.runs.files import check_name, inside
-from agents.sweep.state import POINT_KEYS, SWEEP_FILE, json_object, point_results
+from agents.sweep.state import point_results, read_sweep
 
 METRICS = ("return", "fluctuation")
 HIGHER_IS_BETTER = {"return": True, "fluctuation": False}
@@ -89,22 +88,8 @@ def load_sweep(sweep_dir: str | Path) -> SweepData:
     malformed one).
     """
     sweep_dir = Path(sweep_dir)
-    path = sweep_dir / SWEEP_FILE
-    if not path.is_file():
-        raise ValueError(f"{sweep_dir} holds no sweep ({SWEEP_FILE} missing); run "
-                         f"python -m agents.sweep SPEC --out {sweep_dir} first")
-    sweep = json_object(path)
-    if isinstance(sweep, str):
-        raise ValueError(sweep)
-    points = sweep.get("points")
-    if not isinstance(points, list) or not points:
-        raise ValueError(f"{path}: no list of points (not a sweep.json written by agents.sweep)")
-    for i, p in enumerate(points):
-        if not isinstance(p, dict) or not all(isinstance(p.get(k), t) for k, t in POINT_KEYS):
-            raise ValueError(f"{path}: point {i} is not a table with "
-                             f"{', '.join(k for k, _ in POINT_KEYS)}")
-        check_name(p["name"], f"{path}: point {i} name")
-        inside(sweep_dir, p["name"], f"{path}: point {i} name")
+    sweep = read_sweep(sweep_dir)
+    points = sweep["points"]
     envs = list(dict.fromkeys(p["env"] for p in points))
     rows = list(dict.fromkeys(p["label"] for p in points))
     data = SweepData(str(sweep.get("name", sweep_dir.name)), sweep.get("baseline"), envs, rows,

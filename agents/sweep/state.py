@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.runs.checkpoint import CHECKPOINT_NAME, atomic_json_save
+from agents.runs.files import check_name, inside
 
 SWEEP_FILE = "sweep.json"
 POINT_FILE = "point.json"
@@ -30,7 +31,7 @@ POINT_LOCK = ".point.lock"  # held by the one process that trains the point
 
 __all__ = ["EVAL_FILE", "POINT_FILE", "RESULT_FILES", "STATUS_FILE", "SWEEP_FILE",
            "copy_results", "evaluation_matches", "json_object", "last_step", "point_results",
-           "point_state", "read_status", "set_status"]
+           "point_state", "read_status", "read_sweep", "set_status"]
 
 #: the small files of a finished point that its numbers and evaluation curves are made of
 RESULT_FILES = (STATUS_FILE, EVAL_FILE, POINT_FILE, "config.json", "eval.csv")
@@ -188,6 +189,30 @@ def point_results(run_dir: Path, point: dict[str, Any]) -> dict[str, Any] | str:
     return result
 
 
+def read_sweep(sweep_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """``SWEEP_DIR/sweep.json``, checked: ValueError (one line naming the file) if there is
+    none, it cannot be read, or a point is not a table with :data:`POINT_KEYS` whose name is a
+    plain name of a directory inside ``sweep_dir``."""
+    sweep_dir = Path(sweep_dir)
+    path = sweep_dir / SWEEP_FILE
+    if not path.is_file():
+        raise ValueError(f"{sweep_dir} holds no sweep ({SWEEP_FILE} missing); run "
+                         f"python -m agents.sweep SPEC --out {sweep_dir} first")
+    sweep = json_object(path)
+    if isinstance(sweep, str):
+        raise ValueError(sweep)
+    points = sweep.get("points")
+    if not isinstance(points, list) or not points:
+        raise ValueError(f"{path}: no list of points (not a sweep.json written by agents.sweep)")
+    for i, p in enumerate(points):
+        if not isinstance(p, dict) or not all(isinstance(p.get(k), t) for k, t in POINT_KEYS):
+            raise ValueError(f"{path}: point {i} is not a table with "
+                             f"{', '.join(k for k, _ in POINT_KEYS)}")
+        check_name(p["name"], f"{path}: point {i} name")
+        inside(sweep_dir, p["name"], f"{path}: point {i} name")
+    return sweep
+
+
 def copy_results(sweep_dir: str | os.PathLike[str], dest: str | os.PathLike[str]) -> list[str]:
     """Copy what a sweep's numbers are made of into ``dest``, laid out as a sweep directory:
     ``sweep.json`` and, for each point that counts (:func:`point_results`), its
@@ -198,13 +223,7 @@ def copy_results(sweep_dir: str | os.PathLike[str], dest: str | os.PathLike[str]
     A point copied earlier is replaced; a point that no longer counts is left as it is.
     """
     sweep_dir, dest = Path(sweep_dir), Path(dest)
-    if not (sweep_dir / SWEEP_FILE).is_file():
-        raise ValueError(f"{sweep_dir} holds no sweep ({SWEEP_FILE} missing)")
-    sweep = json_object(sweep_dir / SWEEP_FILE)
-    if isinstance(sweep, str):
-        raise ValueError(sweep)
-    if not isinstance(sweep.get("points"), list):
-        raise ValueError(f"{sweep_dir / SWEEP_FILE}: no list of points")
+    sweep = read_sweep(sweep_dir)
     if dest.resolve() == sweep_dir.resolve():
         raise ValueError(f"dest must differ from the sweep directory {sweep_dir}")
     dest.mkdir(parents=True, exist_ok=True)
