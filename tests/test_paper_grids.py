@@ -581,6 +581,20 @@ def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any
     assert not missing, missing
 
 
+def test_the_4_2_lipsnet_g_section_is_the_committed_results_table(scripts: Any) -> None:
+    """Every scored row of section 4.2's LipsNet-G experiment, rebuilt from the per-seed files
+    committed under docs/results/paper_4_2_lipsnet_g/, stands on the page as printed."""
+    _, paper_4_2 = scripts
+    text = paper_4_2.report([REPO / "docs" / "results" / "paper_4_2_lipsnet_g"])
+    page = (REPO / "docs" / "results-paper-4.2.md").read_text()
+    scored = [line for line in text.splitlines()
+              if line.startswith("| ") and not line.startswith("| noise")
+              and line.split(" | ")[2] != "0"]
+    assert len(scored) >= 10  # both tasks' eta_k 1e-3 rows at the five noise levels
+    missing = [line for line in scored if line not in page]
+    assert not missing, missing
+
+
 def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
                                                          monkeypatch: Any) -> None:
     import importlib
