@@ -16,7 +16,10 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
   ``benchmarks/paper_4_2.py ktrace --from-json docs/results/paper_4_2_lipsnet_g/k_traces.json``.
 - ``paper43_fig11_reacher.png`` and ``paper43_fig10_reacher.png`` (results-paper-4.3.md):
   ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_reacher_noise`` and
-  ``landscape`` of the page's two seed-0 zoo entries (their saved actors).
+  ``landscape`` of the page's two seed-0 zoo entries (their saved actors);
+- ``paper43_reacher_k_init.png`` (results-paper-4.3.md): ``agents.plot --eval`` of the
+  reacher-with-noise runs' evaluation curves, the MLP and LipsNet-L at K_init 50 and 1,
+  ``docs/results/dmc_4_3/dmc_reacher_noise{,_k_init}/*/eval.csv``.
 
 The other figures need the runs or policies they were drawn from (their pages name the
 commands): ``learning_sanity.png``, ``actors_rollouts.png``, ``paper41_fig2.png`` and the
@@ -72,6 +75,21 @@ def dmc_budget_pilot() -> None:
         plot_runs(list(groups.values()), FIGURES / "dmc_budget_pilot.png", source="eval")
 
 
+def reacher_k_init() -> None:
+    """Section 4.3's reacher with noise: the evaluation curves of the MLP, LipsNet-L at table
+    13's K_init 50 and at K_init 1, from the committed copies of the two grids' runs."""
+    from agents.analysis.curves import RunGroup, plot_runs
+
+    grids = RESULTS / "dmc_4_3"
+    rows = {"mlp": ("dmc_reacher_noise", "*__mlp__s*"),
+            "lipsnet-l K_init 50": ("dmc_reacher_noise", "*__lipsnet-l__s*"),
+            "lipsnet-l K_init 1": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-1__s*")}
+    groups = [RunGroup("SmoothGym/ReacherEasy-v0", label,
+                       sorted((grids / grid).glob(pattern)))
+              for label, (grid, pattern) in rows.items()]
+    plot_runs(groups, FIGURES / "paper43_reacher_k_init.png", source="eval")
+
+
 def run(*argv: str) -> None:
     subprocess.run([sys.executable, *argv], cwd=REPO, check=True)
 
@@ -79,6 +97,7 @@ def run(*argv: str) -> None:
 def main() -> None:
     actors()
     dmc_budget_pilot()
+    reacher_k_init()
     run("benchmarks/infadp_lqr.py", "--summary",
         *sorted(str(p.relative_to(REPO)) for p in RESULTS.glob("infadp_lqr_linear60k_s*.json")),
         *sorted(str(p.relative_to(REPO)) for p in RESULTS.glob("infadp_lqr_n10_v256_s*.json")),
