@@ -56,6 +56,8 @@ from agents.analysis.paper_tables import (
 
 IDS = {"sine": "SmoothGym/VehicleSine-v0", "double_line": "SmoothGym/VehicleDoubleLine-v0"}
 TASKS = {v: k for k, v in IDS.items()}
+#: The tasks as the paper's text names them (figure titles).
+TITLES = {"sine": "sine", "double_line": "double lane change"}
 #: The paper's column order (and the pilot's LipsNets trained on their unclipped output).
 ACTORS = ("mlp", "lipsnet-l-env", "lipsnet-l-env unclipped", "lipsnet-g-env",
           "lipsnet-g-env unclipped")
@@ -300,7 +302,8 @@ def k_figure(traces: list[dict[str, Any]], out: Path) -> None:
             ax.plot(t["step"], t["k"], color=s.color, linestyle=s.linestyle, linewidth=1.2,
                     label=None if t["label"] in seen else t["label"])
             seen.add(t["label"])
-        ax.set_title(f"{TASKS.get(env, env)}: LipsNet-G's K over training")
+        task = TASKS.get(env, env)
+        ax.set_title(f"{TITLES.get(task, task)}: LipsNet-G's K over training")
         ax.set_xlabel("env steps")
         ax.set_ylabel("K (LipsNet-G's Lipschitz constant)")
         ax.grid(alpha=0.3)
