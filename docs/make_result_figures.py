@@ -18,7 +18,7 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
   ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_reacher_noise`` and
   ``landscape`` of the page's two seed-0 zoo entries (their saved actors);
 - ``paper43_reacher_k_init.png`` (results-paper-4.3.md): ``agents.plot --eval`` of the
-  reacher-with-noise runs' evaluation curves, the MLP and LipsNet-L at K_init 50 and 1,
+  reacher-with-noise runs' evaluation curves, the MLP and LipsNet-L at K_init 50, 5 and 1,
   ``docs/results/dmc_4_3/dmc_reacher_noise{,_k_init}/*/eval.csv``.
 
 The other figures need the runs or policies they were drawn from (their pages name the
@@ -77,12 +77,13 @@ def dmc_budget_pilot() -> None:
 
 def reacher_k_init() -> None:
     """Section 4.3's reacher with noise: the evaluation curves of the MLP, LipsNet-L at table
-    13's K_init 50 and at K_init 1, from the committed copies of the two grids' runs."""
+    13's K_init 50 and at K_init 5 and 1, from the committed copies of the two grids' runs."""
     from agents.analysis.curves import RunGroup, plot_runs
 
     grids = RESULTS / "dmc_4_3"
     rows = {"mlp": ("dmc_reacher_noise", "*__mlp__s*"),
             "lipsnet-l K_init 50": ("dmc_reacher_noise", "*__lipsnet-l__s*"),
+            "lipsnet-l K_init 5": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-5__s*"),
             "lipsnet-l K_init 1": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-1__s*")}
     groups = [RunGroup("SmoothGym/ReacherEasy-v0", label,
                        sorted((grids / grid).glob(pattern)))
