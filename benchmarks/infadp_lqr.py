@@ -44,8 +44,8 @@ iteration of 8 steps every ``--collect-every`` updates to keep the buffer on-pol
 
 ``--summary docs/results/infadp_lqr_linear60k_s*.json`` prints the table of such runs (the
 ratio at each evaluation, the first step within 5 %, the step from which it stays within, and
-per setting the IQM of the final ratios with its 95 % bootstrap CI, or the range below 5 runs)
-without training;
+per setting the IQM of the final ratios with its interval, labelled: the 95 % bootstrap CI
+from 5 runs on, the range below) without training;
 ``--plot PNG`` draws them.
 """
 
@@ -185,10 +185,10 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
     it held from the first ("held"), the final ratio, and the one the held-out starts selected
     (``--select-episodes``). Per setting (the runs whose config, steps and training episodes
     agree): how many ended within the bar and held it, the IQM of the final ratios with its
-    95 % bootstrap CI from 5 runs on, which below 5 is the range of the runs
-    (agents.analysis.stats), and how many selected ratios are within.
+    interval as :func:`agents.analysis.stats.summarize` gives it and names it (the 95 %
+    bootstrap CI from 5 runs on, the range below), and how many selected ratios are within.
     """
-    from agents.analysis.stats import iqm_ci
+    from agents.analysis.stats import summarize
 
     settings: dict[int, list[dict[str, Any]]] = {}
     rows = ["| run | seed | steps | ratio at each evaluation | first within | within from "
@@ -208,16 +208,16 @@ def summarize_runs(paths: list[str], bar: float = 1.05) -> str:
                     f"{'never' if settled is None else steps[settled]} | "
                     f"{'yes' if run['held'] else 'no'} | {ratios[-1]:.4f} | "
                     f"{_selected(run)} |")
-    rows += ["", "| setting | runs | final within | held | IQM of the final ratio [95 % CI "
-             "with 5+ runs, the range with fewer] | selected within |", "|---|---|---|---|---|---|"]
+    rows += ["", "| setting | runs | final within | held | IQM of the final ratio [interval] "
+             "| selected within |", "|---|---|---|---|---|---|"]
     for i, runs in settings.items():
         finals = [r["history"][-1]["ratio"] for r in runs]
-        point, low, high = iqm_ci(finals)
+        s = summarize(finals)
         chosen = [r["select"]["ratio"] for r in runs if r.get("select")]
         selected = f"{sum(c <= bar for c in chosen)} of {len(chosen)}" if chosen else "-"
         rows.append(f"| {_setting_label(i, runs[0])} | {len(runs)} | "
                     f"{sum(f <= bar for f in finals)} | {sum(r['held'] for r in runs)} | "
-                    f"{point:.4f} [{low:.4f}, {high:.4f}] | {selected} |")
+                    f"{s.iqm:.4f} [{s.ci_low:.4f}, {s.ci_high:.4f}] ({s.interval}) | {selected} |")
     return "\n".join(rows)
 
 

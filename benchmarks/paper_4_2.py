@@ -56,8 +56,8 @@ from agents.analysis.paper_tables import (
 
 IDS = {"sine": "SmoothGym/VehicleSine-v0", "double_line": "SmoothGym/VehicleDoubleLine-v0"}
 TASKS = {v: k for k, v in IDS.items()}
-#: The tasks as the paper's text names them (figure titles).
-TITLES = {"sine": "sine", "double_line": "double lane change"}
+#: The tasks whose names in the paper's text differ from their keys (figure titles).
+TITLES = {"double_line": "double lane change"}
 #: The paper's column order (and the pilot's LipsNets trained on their unclipped output).
 ACTORS = ("mlp", "lipsnet-l-env", "lipsnet-l-env unclipped", "lipsnet-g-env",
           "lipsnet-g-env unclipped")

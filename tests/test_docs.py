@@ -317,18 +317,18 @@ def _tables(text: str) -> list[list[list[str]]]:
 
 def test_no_page_prints_a_95_percent_ci_over_fewer_than_five_values() -> None:
     """Below 5 scores the bootstrap interval of the IQM is their range: a table whose header
-    says "95 % CI" may not have a count column (n, runs, seeds) below 5."""
+    says "95 % CI", or a row whose cell labels its interval "(95 % CI)", may not have a count
+    column (n, runs, seeds) below 5."""
     bad = []
     for path in [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]:
         for table in _tables(path.read_text()):
             head = table[0]
-            if not any("95 % CI" in h for h in head):
-                continue
+            ci_head = any("95 % CI" in h for h in head) and not any("range" in h for h in head)
             counts = [i for i, h in enumerate(head) if h in ("n", "runs", "seeds")]
             for row in table[1:]:
                 small = [row[i] for i in counts if i < len(row) and row[i].isdigit()
                          and int(row[i]) < 5]
-                if small and not any("range" in h for h in head):
+                if small and (ci_head or any("(95 % CI)" in cell for cell in row)):
                     bad.append(f"{path.relative_to(REPO)}: {' | '.join(row[:3])}")
     assert not bad, "\n".join(bad)
 

@@ -561,6 +561,16 @@ def test_4_3_tables_set_tables_16_and_18_beside_their_rows(tmp_path: Path,
         assert (got[("0", "caps")][3], got[("0", "caps")][6]) == ("-", "-")
 
 
+def _rows_not_on_page(text: str, page: str) -> tuple[list[str], list[str]]:
+    """The scored table rows of a paper script's output (n > 0: a row with n = 0 has no
+    finished run yet), and those of them that ``docs/PAGE`` does not print as they are."""
+    shown = (REPO / "docs" / page).read_text()
+    scored = [line for line in text.splitlines()
+              if line.startswith("| ") and not line.startswith("| noise")
+              and line.split(" | ")[2] != "0"]
+    return scored, [line for line in scored if line not in shown]
+
+
 def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any) -> None:
     """Every row of section 4.3's tables that has a result, rebuilt from the per-seed files
     committed under docs/results/dmc_4_3/ (no runs needed), stands on the page as printed."""
@@ -571,13 +581,8 @@ def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any
     committed = sorted(p for p in (REPO / "docs" / "results" / "dmc_4_3").iterdir()
                        if (p / "sweep.json").is_file())
     assert committed
-    text = paper_4_3.report(committed)
-    page = (REPO / "docs" / "results-paper-4.3.md").read_text()
-    scored = [line for line in text.splitlines()
-              if line.startswith("| ") and not line.startswith("| noise")
-              and line.split(" | ")[2] != "0"]  # n = 0: no run has finished yet
+    scored, missing = _rows_not_on_page(paper_4_3.report(committed), "results-paper-4.3.md")
     assert scored
-    missing = [line for line in scored if line not in page]
     assert not missing, missing
 
 
@@ -585,13 +590,10 @@ def test_the_4_2_lipsnet_g_section_is_the_committed_results_table(scripts: Any) 
     """Every scored row of section 4.2's LipsNet-G experiment, rebuilt from the per-seed files
     committed under docs/results/paper_4_2_lipsnet_g/, stands on the page as printed."""
     _, paper_4_2 = scripts
-    text = paper_4_2.report([REPO / "docs" / "results" / "paper_4_2_lipsnet_g"])
-    page = (REPO / "docs" / "results-paper-4.2.md").read_text()
-    scored = [line for line in text.splitlines()
-              if line.startswith("| ") and not line.startswith("| noise")
-              and line.split(" | ")[2] != "0"]
+    scored, missing = _rows_not_on_page(
+        paper_4_2.report([REPO / "docs" / "results" / "paper_4_2_lipsnet_g"]),
+        "results-paper-4.2.md")
     assert len(scored) >= 10  # both tasks' eta_k 1e-3 rows at the five noise levels
-    missing = [line for line in scored if line not in page]
     assert not missing, missing
 
 
@@ -671,8 +673,8 @@ def test_infadp_lqr_summary_counts_the_bar_per_run_and_setting(
                                                          "20: 1.0100"]
     point, low, high = stats.iqm_ci([1.003, 1.08, 1.06, 1.04])
     setting = cells["1 (40 steps, episodes 50)"]
-    assert [c.strip() for c in setting[1:]] == [
-        "4", "2", "1", f"{point:.4f} [{low:.4f}, {high:.4f}]", "3 of 3"]
+    assert [c.strip() for c in setting[1:]] == [  # 4 runs: the bootstrap's range, named so
+        "4", "2", "1", f"{point:.4f} [{low:.4f}, {high:.4f}] (range)", "3 of 3"]
     assert [c.strip() for c in cells["2 (40 steps, episodes 200)"][1:4]] == ["1", "0", "0"]
 
 
