@@ -23,7 +23,8 @@ of the fluctuation ratio (eq. 3, over the first 500 steps on cartpole and reache
 paper scored them: table 4's note). ``landscape`` draws figure 10 for trained reacher runs:
 the first action component ``a_1`` over the first two observations ``x_1, x_2`` (the joint
 angles, over [-pi, pi]: the paper does not give its range) with the others fixed at
-``[0.1, 0.1, 0, 0]``, the paper's probe.
+``[0.1, 0.1, 0, 0]``, the paper's probe, and prints the 90th and 99th percentiles of each
+surface's slope ``|grad a_1|`` per radian (finite differences on the 101 x 101 grid).
 """
 
 from __future__ import annotations
@@ -204,8 +205,28 @@ def landscape_grid(policy: Callable[..., object], n: int = 101, span: float = np
     return x1, x2, actions[:, 0].reshape(x1.shape)
 
 
-def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> None:
-    """Figure 10's layout: one surface of ``a_1(x_1, x_2)`` per reacher run (its actor named)."""
+def landscape_slopes(x1: np.ndarray, x2: np.ndarray, a1: np.ndarray,
+                     quantiles: tuple[float, ...] = (0.9, 0.99)) -> list[float]:
+    """Quantiles over a :func:`landscape_grid` slice of ``|grad a_1|`` per radian (central
+    differences inside, one-sided at the edges: ``np.gradient``): how sharply the action turns
+    on the steepest tenth and hundredth of the probe's plane, the number figure 10 shows as a
+    picture. Quantiles, not the maximum: a step's largest difference grows with the grid's
+    resolution, its 99th percentile hardly (at 101, 401 and 1601 points per axis)."""
+    d1, d2 = np.gradient(a1, x1[:, 0], x2[0, :])
+    return [float(q) for q in np.quantile(np.hypot(d1, d2), quantiles)]
+
+
+def landscape_title(run: dict) -> str:
+    """A panel's title: the network, its K_init when it has one (figure 10 is compared across
+    K_init on the 4.3 page), and the seed."""
+    k_init = (run.get("actor_options") or {}).get("k_init")
+    k = f" (K_init {k_init:g})" if k_init is not None else ""
+    return f"{run.get('network') or run.get('actor')}{k}, seed {run.get('seed')}"
+
+
+def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> str:
+    """Figure 10's layout: one surface of ``a_1(x_1, x_2)`` per reacher run (its actor named);
+    returns a Markdown table of each surface's :func:`landscape_slopes`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -219,17 +240,24 @@ def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> None:
         if run.get("env") != IDS["reacher"]:
             raise ValueError(f"{run_dir} trained on {run.get('env')}, not {IDS['reacher']}")
         loaded.append((policy, run))
-    fig = plt.figure(figsize=(5 * len(loaded), 4.2), layout="constrained")
+    rows = ["| run | slope of a_1, 90th percentile (1/rad) | 99th percentile (1/rad) |",
+            "|---|---|---|"]
+    cols = min(len(loaded), 2)  # two per row: four panels in one row are too small to read
+    rows_of_panels = -(-len(loaded) // cols)
+    fig = plt.figure(figsize=(5.5 * cols, 4.4 * rows_of_panels), layout="constrained")
     for i, (policy, run) in enumerate(loaded):
         x1, x2, a1 = landscape_grid(policy, n)
-        ax = fig.add_subplot(1, len(loaded), i + 1, projection="3d")
+        ax = fig.add_subplot(rows_of_panels, cols, i + 1, projection="3d")
         ax.plot_surface(x1, x2, a1, cmap="viridis", linewidth=0)
         ax.set_xlabel("x_1 (rad)")
         ax.set_ylabel("x_2 (rad)")
         ax.set_zlabel("a_1: shoulder command (no unit, [-1, 1])")
-        ax.set_title(f"{run.get('network') or run.get('actor')}, seed {run.get('seed')}")
+        ax.set_title(landscape_title(run))
+        p90, p99 = landscape_slopes(x1, x2, a1)
+        rows.append(f"| {landscape_title(run)} | {p90:.2f} | {p99:.2f} |")
     fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
+    return "\n".join(rows) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -248,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.command == "landscape":
-            landscape(args.run_dirs, args.out)
+            print(landscape(args.run_dirs, args.out), end="")
             return 0
         if args.command == "figure":
             figure(args.sweep_dirs, args.out, args.best)

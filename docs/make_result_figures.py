@@ -16,7 +16,8 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
   ``benchmarks/paper_4_2.py ktrace --from-json docs/results/paper_4_2_lipsnet_g/k_traces.json``.
 - ``paper43_fig11_reacher.png`` and ``paper43_fig10_reacher.png`` (results-paper-4.3.md):
   ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_reacher_noise`` and
-  ``landscape`` of the page's two seed-0 zoo entries (their saved actors);
+  ``landscape`` of the page's seed-0 zoo entries of reacher with noise (the MLP and
+  LipsNet-L at K_init 50, 5 and 1: their saved actors);
 - ``paper43_reacher_k_init.png`` (results-paper-4.3.md): ``agents.plot --eval`` of the
   reacher-with-noise runs' evaluation curves, the MLP and LipsNet-L at K_init 50, 5 and 1,
   ``docs/results/dmc_4_3/dmc_reacher_noise{,_k_init}/*/eval.csv``.
@@ -112,8 +113,9 @@ def main() -> None:
     run("benchmarks/paper_4_3.py", "figure", str(RESULTS / "dmc_4_3" / "dmc_reacher_noise"),
         "--out", str(FIGURES / "paper43_fig11_reacher.png"))
     zoo = REPO / "agents" / "model_zoo"
-    run("benchmarks/paper_4_3.py", "landscape", str(zoo / "dmc-reacher-noise-td3-250k-mlp-s0"),
-        str(zoo / "dmc-reacher-noise-td3-250k-lipsnet-l-s0"),
+    landscapes = ("mlp", "lipsnet-l", "lipsnet-l-k-init-5", "lipsnet-l-k-init-1")
+    run("benchmarks/paper_4_3.py", "landscape",
+        *(str(zoo / f"dmc-reacher-noise-td3-250k-{name}-s0") for name in landscapes),
         "--out", str(FIGURES / "paper43_fig10_reacher.png"))
     print(f"wrote the figures under {FIGURES}")
 

@@ -597,6 +597,24 @@ def test_the_4_2_lipsnet_g_section_is_the_committed_results_table(scripts: Any) 
     assert not missing, missing
 
 
+def test_the_4_3_page_s_landscape_slopes_are_the_zoo_policies(tmp_path: Path,
+                                                              monkeypatch: Any) -> None:
+    """Figure 10's slope table on the 4.3 page is what ``landscape`` prints for the four
+    committed zoo policies it names (no runs needed)."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    zoo = REPO / "agents" / "model_zoo"
+    table = paper_4_3.landscape(
+        [zoo / f"dmc-reacher-noise-td3-250k-{name}-s0"
+         for name in ("mlp", "lipsnet-l", "lipsnet-l-k-init-5", "lipsnet-l-k-init-1")],
+        tmp_path / "fig10.png")
+    scored, missing = _rows_not_on_page(table, "results-paper-4.3.md")
+    assert len(scored) == 5  # the header and the four policies
+    assert not missing, missing
+
+
 def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
                                                          monkeypatch: Any) -> None:
     import importlib
@@ -616,6 +634,15 @@ def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
     np.testing.assert_allclose(a1, 2 * x1 - x2, atol=1e-6)
     np.testing.assert_array_equal(seen[0][:, 2:], np.tile([0.1, 0.1, 0, 0], (25, 1))
                                   .astype(np.float32))
+    # a plane a_1 = 2 x_1 - x_2 has the slope sqrt(5) everywhere; a unit step between two
+    # grid columns 0.5 apart has 1 / (2 * 0.5) = 1 on the two columns beside it, 0 elsewhere
+    np.testing.assert_allclose(paper_4_3.landscape_slopes(x1, x2, a1), [5 ** 0.5] * 2)
+    step = (x1 > 0).astype(float)
+    np.testing.assert_allclose(paper_4_3.landscape_slopes(x1, x2, step, (0.5, 0.7)), [0, 1])
+    assert paper_4_3.landscape_title({"network": "lipsnet-l", "seed": 3,
+                                      "actor_options": {"k_init": 5.0}}) == \
+        "lipsnet-l (K_init 5), seed 3"
+    assert paper_4_3.landscape_title({"network": "mlp", "seed": 0}) == "mlp, seed 0"
     runs = {}
     for name, env in (("reacher", "SmoothGym/ReacherEasy-v0"), ("di", DI)):
         runs[name] = tmp_path / name
@@ -623,8 +650,9 @@ def test_4_3_landscape_is_the_policy_on_figure_10s_probe(tmp_path: Path,
                                    "learning_starts": 60, "buffer_size": 100,
                                    "eval_episodes": 0}), runs[name], progress=False,
                   tensorboard=False)
-    paper_4_3.landscape([runs["reacher"]], tmp_path / "fig10.png", n=9)
+    table = paper_4_3.landscape([runs["reacher"]], tmp_path / "fig10.png", n=9)
     assert (tmp_path / "fig10.png").stat().st_size > 0
+    assert table.splitlines()[2].startswith("| mlp, seed 0 | ")
     with pytest.raises(ValueError, match="not SmoothGym/ReacherEasy-v0"):
         paper_4_3.landscape([runs["di"]], tmp_path / "no.png")
 
