@@ -299,12 +299,13 @@ def k_figure(traces: list[dict[str, Any]], out: Path) -> None:
         seen = set()
         for t in (t for t in traces if t["env"] == env):
             s = style[t["label"]]
-            ax.plot(t["step"], t["k"], color=s.color, linestyle=s.linestyle, linewidth=1.2,
+            ax.plot([step / 1e3 for step in t["step"]], t["k"], color=s.color,
+                    linestyle=s.linestyle, linewidth=1.2,
                     label=None if t["label"] in seen else t["label"])
             seen.add(t["label"])
         task = TASKS.get(env, env)
         ax.set_title(f"{TITLES.get(task, task)}: LipsNet-G's K over training")
-        ax.set_xlabel("env steps")
+        ax.set_xlabel("env steps (thousands)")  # full numbers overlap at 800 000 steps
         ax.set_ylabel("K (LipsNet-G's Lipschitz constant)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
