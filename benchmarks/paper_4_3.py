@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -216,7 +217,7 @@ def landscape_slopes(x1: np.ndarray, x2: np.ndarray, a1: np.ndarray,
     return [float(q) for q in np.quantile(np.hypot(d1, d2), quantiles)]
 
 
-def landscape_title(run: dict) -> str:
+def landscape_title(run: Mapping[str, Any]) -> str:
     """A panel's title: the network, its K_init when it has one (figure 10 is compared across
     K_init on the 4.3 page), and the seed."""
     k_init = (run.get("actor_options") or {}).get("k_init")
