@@ -253,9 +253,10 @@ def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> str:
         ax.set_xlabel("x_1 (rad)")
         ax.set_ylabel("x_2 (rad)")
         ax.set_zlabel("a_1: shoulder command (no unit, [-1, 1])")
-        ax.set_title(landscape_title(run))
+        title = landscape_title(run)
+        ax.set_title(title)
         p90, p99 = landscape_slopes(x1, x2, a1)
-        rows.append(f"| {landscape_title(run)} | {p90:.2f} | {p99:.2f} |")
+        rows.append(f"| {title} | {p90:.2f} | {p99:.2f} |")
     fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return "\n".join(rows) + "\n"

@@ -583,14 +583,17 @@ def test_a_locked_point_is_left_to_its_holder(tmp_path: Path) -> None:
 def test_a_new_attempt_clears_the_last_attempts_exit_code_and_error(tmp_path: Path) -> None:
     """A point interrupted by a signal (status exit code 130) and then resumed to the end
     must not report that exit code beside its final state: status.json describes the
-    current attempt, and only ``attempts`` accumulates."""
+    current attempt, and only ``attempts`` accumulates (a population from an earlier
+    attempt goes too)."""
     from agents.sweep.point import _start
     from agents.sweep.state import set_status
 
     run_dir = tmp_path / "point"
     run_dir.mkdir()
-    set_status(run_dir, "interrupted", attempts=1, exit_code=130, error="stopped")
+    set_status(run_dir, "interrupted", attempts=1, exit_code=130, error="stopped",
+               population=["point", "other"])
     assert _start({"point": {"name": "point", "eval": {}}}, run_dir, started=1.0) == "new"
     status = sweep.read_status(run_dir)
     assert status["state"] == "running" and status["attempts"] == 2
-    assert status["exit_code"] is None and status["error"] is None
+    assert status.get("exit_code") is None and status["error"] is None
+    assert "population" not in status

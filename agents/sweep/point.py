@@ -181,10 +181,9 @@ def _start(task: Mapping[str, Any], run_dir: Path, started: float,
     attempts = int(read_status(run_dir).get("attempts", 0)) + 1
     atomic_json_save(point, run_dir / POINT_FILE)
     action = _action(run_dir, point)
-    # error and exit_code describe one attempt: a done point must not keep the last one's
-    set_status(run_dir, "running", attempts=attempts, action=action, started=started,
-               pid=os.getpid(), host=os.uname().nodename, error=None, exit_code=None,
-               **extra)
+    # status.json describes this attempt: only the attempt count carries over
+    set_status(run_dir, "running", replace=True, attempts=attempts, action=action,
+               started=started, pid=os.getpid(), host=os.uname().nodename, error=None, **extra)
     (run_dir / ERROR_FILE).unlink(missing_ok=True)
     who = f" of {point['name']}" if extra.get("population") else ""
     print(f"\n== {time.strftime('%Y-%m-%d %H:%M:%S')} attempt {attempts}{who}: {action}",

@@ -46,9 +46,13 @@ def read_status(run_dir: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
-def set_status(run_dir: Path, state: str, **extra: Any) -> dict[str, Any]:
-    """Update ``status.json`` (atomically) with ``state`` and ``extra``."""
-    status = {**read_status(run_dir), "state": state, "time": time.time(), **extra}
+def set_status(run_dir: Path, state: str, *, replace: bool = False,
+               **extra: Any) -> dict[str, Any]:
+    """Update ``status.json`` (atomically) with ``state`` and ``extra``; ``replace``: start a
+    fresh record instead (an attempt's first write, so that no key of the last attempt, such
+    as its exit code, stays beside this one's state)."""
+    status = {**({} if replace else read_status(run_dir)), "state": state, "time": time.time(),
+              **extra}
     atomic_json_save(status, run_dir / STATUS_FILE)
     return status
 
