@@ -6,39 +6,9 @@
     python benchmarks/paper_figures.py redraw docs/figures/paper42_full/*.npz --out DIR
 
 Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) under ``--out``
-(default ``docs/figures/``):
-
-* ``fig2`` (paper section 4.1, figure 2; the double integrator): from one start state,
-  ``--rollouts`` episodes under observation noise U(-s, s) per policy (episode ``i`` starts from
-  ``reset(seed=SEED + i)``, so both policies see the same noise); (a) the MLP's and (b)
-  LipsNet-L's executed action over time, the mean over rollouts and a band of +- one standard
-  deviation (population, ddof 0; the paper's caption: "the solid line and shadow are the mean
-  and standard deviation"), on the same axes; (c) LipsNet-L's K(x) over the state square
-  ``[-h, h]^2`` (``actor.lipschitz(x)``, converted to the env's action units: the ``-env``
-  actors report it so already, the tanh actors' K is multiplied by the half-range of the
-  bounds); (d) the particle position x1, mean +- std, of both (the paper's panel (b)).
-* ``fig14`` (paper appendix F, figure 14; the vehicle tasks): per env of a sweep written by
-  ``agents.sweep``, return and action
-  fluctuation against the evaluation noise level (log x), one line per row (``--rows``
-  picks them): the
-  interquartile mean over seeds with its 95 % percentile bootstrap CI band
-  (``agents.analysis.stats``,
-  as ``agents.report``; the paper's shadow was the standard deviation), at the noise levels
-  of tables 11/12; MPC (noise-free) as a dashed reference line.
-* ``trajectory`` (paper figures 6/7): one episode per policy from the same evaluation start on
-  the reference (zero start errors, ``t0`` from ``reset(seed=SEED)``), under observation noise
-  ``--noise`` (0.002, figures 6/7); MPC (``--mpc``) from the true state, noise-free. Panels:
-  the reference path and each path (x = u t against y), the steering command, and the
-  constraint ``|delta_rho| - 0.1`` (feasible where <= 0) over time.
-
-``redraw`` draws figures again from their ``.npz`` alone (no runs needed). The figures are in
-the paper's layouts; their titles claim the paper's setting only where ``--setting`` says so
-(figure 14), and every actor has its one colour (``agents.analysis.colors``).
-
-Every number comes from a small function returning arrays (:func:`noisy_rollouts`,
-:func:`action_band`, :func:`k_map`, :func:`trends`, :func:`run_trajectory`); the drawing
-functions only plot them. Everything is seeded: the same command gives the same arrays.
-matplotlib (the ``report`` extra) is imported only when drawing.
+(default ``docs/figures/``); ``redraw`` draws figures again from their ``.npz`` alone (no runs
+needed). What each figure shows, and how its numbers are computed:
+:mod:`agents.analysis.paper_figures`, which this command line drives.
 """
 
 from __future__ import annotations

@@ -30,6 +30,10 @@ Each subcommand writes PNGs (and the arrays drawn, as ``.npz`` beside them) unde
   the reference path and each path (x = u t against y), the steering command, and the
   constraint ``|delta_rho| - 0.1`` (feasible where <= 0) over time.
 
+:func:`redraw` draws a figure again from its ``.npz`` alone. The figures are in the paper's
+layouts; their titles claim the paper's setting only where ``--setting`` says so (figure 14),
+and every actor has its one colour (``agents.analysis.colors``).
+
 Every number comes from a small function returning arrays (:func:`noisy_rollouts`,
 :func:`action_band`, :func:`k_map`, :func:`trends`, :func:`run_trajectory`); the drawing
 functions only plot them. Everything is seeded: the same command gives the same arrays.
