@@ -6,6 +6,7 @@ evaluated with table 15's noise or without noise); this script prints what is sp
 paper::
 
     python benchmarks/paper_4_3.py table runs/sweeps/dmc_reacher_noise runs/sweeps/dmc_reacher_clean
+    python benchmarks/paper_4_3.py seeds runs/sweeps/dmc_reacher_noise --above 800
     python benchmarks/paper_4_3.py figure runs/sweeps/dmc_*_noise --out fig11.png
     python benchmarks/paper_4_3.py landscape MLP_RUN LIPSNET_L_RUN --out fig10.png
 
@@ -15,6 +16,9 @@ the final and the best (``best/``) policies, our IQM [95 % CI] and mean ± std o
 setting is the paper's (trained and evaluated with table 15's noise: tables 5 and 6; trained
 and evaluated without noise: tables 3 and 4; and for the rows of appendix I's and J's grids,
 ``dmc_cartpole_reward_penalty.toml`` and ``dmc_reacher_mlp_sn.toml``, tables 16 and 18).
+``seeds`` prints the same runs seed by seed (at the evaluation noise of the training setting,
+final or ``--best`` policies; ``--above R`` adds how many episodes returned more than R), which
+an IQM over five seeds can hide: four stuck seeds and one that learned.
 ``figure`` draws figure 11's layout from the
 grids trained with noise (evaluated with it): per task, each actor's IQM return and
 fluctuation ratio with its interval, beside the paper's means (tables 5 and 6). Scores per
@@ -45,6 +49,7 @@ from agents.analysis.paper_tables import (
     load,
     missing_lines,
     paper_actor,
+    seed_table,
     table,
     task_sweeps,
 )
@@ -141,6 +146,26 @@ def report(sweep_dirs: list[Path]) -> str:
                             "paper's (evaluation noise 'paper' for the grids trained with it, "
                             "0 for those trained without).*"]
     return "\n".join(lines) + "\n"
+
+
+def seeds(sweep_dirs: list[Path], best: bool = False, above: float | None = None) -> str:
+    """Every sweep directory's runs seed by seed, at the evaluation noise of their training
+    setting (table 15's noise, ``"paper"``, for the grids trained with it; 0 for the others), as
+    Markdown (:func:`agents.analysis.paper_tables.seed_table`)."""
+    lines: list[str] = []
+    for sweep, groups in task_sweeps(sweep_dirs, list(IDS.values())):
+        lines += missing_lines(sweep)
+        for group in groups:
+            noisy = setting(group.train_noise) == "noise"
+            noise = "paper" if noisy else "0"
+            if noise not in sweep.data.noise.get(group.env, []):
+                raise ValueError(f"{sweep.path}: no evaluation at noise {noise} on {group.env}")
+            how = "with table 15's noise" if noisy else "without noise"
+            lines += [f"### {group.env} ({TASKS[group.env]}), trained and evaluated {how}: "
+                      f"the {'best/' if best else 'final'} policies seed by seed", "",
+                      *seed_table(sweep, group, noise, digits=DIGITS, best=best, above=above),
+                      ""]
+    return "\n".join(lines)
 
 
 def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
@@ -268,6 +293,12 @@ def main(argv: list[str] | None = None) -> int:
     t = sub.add_parser("table", help="print the paper-format tables of sweep directories")
     t.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
     t.add_argument("--out", type=Path, help="write the Markdown here (default: stdout)")
+    d = sub.add_parser("seeds", help="the runs' scores seed by seed")
+    d.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
+    d.add_argument("--best", action="store_true", help="the best/ policies, not the final")
+    d.add_argument("--above", type=float, metavar="R",
+                   help="also count each run's episodes with a return above R")
+    d.add_argument("--out", type=Path, help="write the Markdown here (default: stdout)")
     f = sub.add_parser("figure", help="figure 11's layout from the grids trained with noise")
     f.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
     f.add_argument("--out", type=Path, required=True, help="the PNG to write")
@@ -283,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "figure":
             figure(args.sweep_dirs, args.out, args.best)
             return 0
-        text = report(args.sweep_dirs)
+        text = seeds(args.sweep_dirs, args.best, args.above) if args.command == "seeds" \
+            else report(args.sweep_dirs)
     except ValueError as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
     emit(text, args.out)

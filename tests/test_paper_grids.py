@@ -326,7 +326,9 @@ def synthetic_sweep(root: Path, env: str, actors: list[str], seeds: int,
             results = {}
             for label in labels:
                 r, f = float(rng.normal(-1, 0.3)), float(rng.uniform(0.01, 0.2))
-                results[label] = {"return_mean": r, "fluctuation_mean": f}
+                # the episodes' returns spread evenly about their mean r, 1 apart end to end
+                returns = (r + np.linspace(-0.5, 0.5, protocol["episodes"])).tolist()
+                results[label] = {"return_mean": r, "fluctuation_mean": f, "returns": returns}
                 scores.setdefault((actor, label, "return"), []).append(r)
                 scores.setdefault((actor, label, "fluctuation"), []).append(f)
             (run_dir / "sweep_eval.json").write_text(json.dumps(
@@ -530,6 +532,42 @@ def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path
         paper_4_3.figure([tmp_path / "clean"], tmp_path / "none.png")
 
 
+def test_4_3_seed_table_is_each_runs_scores_and_its_episodes_above_a_return(
+        tmp_path: Path, monkeypatch: Any) -> None:
+    """``paper_4_3.py seeds``: one column per seed with the run's mean return and fluctuation
+    ratio at the training setting's evaluation noise, a run without a result as ``-``, and with
+    ``--above`` the count of episodes above that return."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    paper_4_3 = importlib.import_module("paper_4_3")
+    env = "SmoothGym/ReacherEasy-v0"
+    scores = synthetic_sweep(tmp_path, env, ["mlp", "lipsnet-l"], 3,
+                             {"episodes": 3, "obs_noise": ["paper", 0], "seed": 1000000},
+                             "paper", np.random.default_rng(5), skip=("lipsnet-l", 1))
+    text = paper_4_3.seeds([tmp_path], above=-1.0)
+    assert "1 of 6 runs have no result yet (1 running)" in text
+    assert "trained and evaluated with table 15's noise" in text
+    lines = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): line
+             for line in text.splitlines() if line.startswith("| ") and "| seed |" not in line}
+    ret, flu = scores[("mlp", "paper", "return")], scores[("mlp", "paper", "fluctuation")]
+    assert lines[("mlp", "return")] == "| mlp | return | " + " | ".join(
+        f"{r:.1f}" for r in ret) + " |"
+    assert lines[("mlp", "fluctuation ratio")] == "| mlp | fluctuation ratio | " + " | ".join(
+        f"{f:.3f}" for f in flu) + " |"
+    # the episodes' returns are r - 0.5, r, r + 0.5 (synthetic_sweep)
+    above = [sum(x > -1.0 for x in (r - 0.5, r, r + 0.5)) for r in ret]
+    assert lines[("mlp", "episodes above -1 (of 3)")].endswith(
+        " | ".join(map(str, above)) + " |")
+    l_ret = scores[("lipsnet-l", "paper", "return")]  # seeds 0 and 2: seed 1 did not finish
+    assert lines[("lipsnet-l", "return")] == \
+        f"| lipsnet-l | return | {l_ret[0]:.1f} | - | {l_ret[1]:.1f} |"
+    assert "episodes above" not in paper_4_3.seeds([tmp_path])
+    assert paper_4_3.main(["seeds", str(tmp_path), "--above", "-1",
+                           "--out", str(tmp_path / "s.md")]) == 0
+    assert (tmp_path / "s.md").read_text() == text
+
+
 def test_4_3_tables_set_tables_16_and_18_beside_their_rows(tmp_path: Path,
                                                            monkeypatch: Any) -> None:
     import importlib
@@ -584,6 +622,13 @@ def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any
     scored, missing = _rows_not_on_page(paper_4_3.report(committed), "results-paper-4.3.md")
     assert scored
     assert not missing, missing
+    # and every grid's runs seed by seed (the reacher grids with their solved episodes)
+    page = (REPO / "docs" / "results-paper-4.3.md").read_text()
+    for text in (paper_4_3.seeds(committed),
+                 paper_4_3.seeds([d for d in committed if "reacher" in d.name], above=800)):
+        lines = [line for line in text.splitlines()
+                 if line.startswith("| ") and "| seed |" not in line]
+        assert lines and [line for line in lines if line not in page] == []
 
 
 def test_the_4_2_lipsnet_g_section_is_the_committed_results_table(scripts: Any) -> None:

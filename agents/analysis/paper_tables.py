@@ -1,12 +1,12 @@
-"""The paper's result tables from sweep directories: shared by ``paper_4_1.py`` and
-``paper_4_2.py``.
+"""The paper's result tables from sweep directories: shared by ``benchmarks/paper_4_1.py``,
+``paper_4_2.py`` and ``paper_4_3.py``.
 
 A sweep directory (``agents.sweep``) is read with ``agents.report.load_sweep``; each cell's
 scores over seeds are summarised by ``agents.analysis.stats.summarize`` (the interquartile mean
 with its 95 % percentile-bootstrap CI, the range below 5 seeds, and mean ± std), exactly as
-``agents.report`` does. What is
-specific to the paper's tables lives here: one table per env and training noise, rows = (noise
-level, actor), our numbers beside the paper's mean ± std, and reference controllers (LQR, MPC)
+``agents.report`` does. What is specific to the paper's tables lives here: one table per env
+and training noise, rows = (noise level, actor), our numbers beside the paper's mean ± std;
+the same runs seed by seed (:func:`seed_table`); and reference controllers (LQR, MPC)
 evaluated with the sweep's own evaluation protocol, cached as JSON under
 ``SWEEP_DIR/references/`` (outside the points' directories, which the sweep owns).
 """
@@ -24,7 +24,7 @@ from typing import Any
 from agents.analysis import stats
 from agents.analysis.report import SweepData, best_row, load_sweep
 from agents.runs.evaluate import EvalProtocol
-from agents.sweep.state import read_sweep
+from agents.sweep.state import point_results, read_sweep
 
 REFERENCES = "references"
 #: Display names of the paper's actors; an ``-env`` actor is the same LipsNet in env units.
@@ -230,6 +230,43 @@ def table(sweep: Sweep, group: Group, *, actors: Sequence[str],
                              f"{theirs[i] if theirs else '-'} |")
             lines.append("".join(cells))
         lines += [reference_row(ref, noise) for ref in references if noise in ref.results]
+    return lines
+
+
+def seed_table(sweep: Sweep, group: Group, noise: str, *, digits: Mapping[str, int],
+               best: bool = False, above: float | None = None) -> list[str]:
+    """Each row's scores seed by seed at evaluation noise ``noise`` (Markdown lines).
+
+    One column per seed, two lines per row: the run's mean return and mean fluctuation ratio
+    over its episodes (the numbers the summary tables summarise), and with ``above`` a third,
+    how many of its episodes returned more than ``above``: a return mean hides whether a policy
+    solves some episodes or none. ``best``: the runs' ``best/`` policies. A seed without a
+    result is ``-``.
+    """
+    seeds = sorted(group.seeds)
+    lines = ["| row | seed | " + " | ".join(map(str, seeds)) + " |",
+             "|---" * (2 + len(seeds)) + "|"]
+    points = [p for p in read_sweep(sweep.path)["points"] if p["env"] == group.env and
+              json.dumps(p["options"].get("obs_noise", 0)) == json.dumps(group.train_noise)]
+    for actor, label in group.actors.items():
+        row = best_row(label) if best else label
+        name = f"{actor}{' (best)' if best else ''}"
+        for metric, title in (("return", "return"), ("fluctuation", "fluctuation ratio")):
+            score = sweep.data.scores.get((group.env, noise, row, metric), {})
+            cells = [f"{score[s]:.{digits[metric]}f}" if s in score else "-" for s in seeds]
+            lines.append(f"| {name} | {title} | " + " | ".join(cells) + " |")
+        if above is not None:
+            counts = {}
+            for p in (p for p in points if p["label"] == label):
+                result = point_results(sweep.path / p["name"], p)
+                if isinstance(result, dict):
+                    scored = (result.get("best") or {}).get("results", {}) if best else \
+                        result["results"]
+                    if noise in scored:
+                        counts[int(p["seed"])] = sum(r > above for r in scored[noise]["returns"])
+            n = sweep.data.episodes.get(group.env, "?")
+            lines.append(f"| {name} | episodes above {above:g} (of {n}) | " +
+                         " | ".join(str(counts.get(s, "-")) for s in seeds) + " |")
     return lines
 
 
