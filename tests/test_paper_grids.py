@@ -100,6 +100,8 @@ REMAINING = {
     "dmc_cartpole_reward_penalty": ("dmc_cartpole_clean", [
         "mlp", "action-penalty alpha=0.01", "action-penalty alpha=0.1", "action-penalty alpha=1"]),
     "dmc_cartpole_learning_starts": ("dmc_cartpole_clean", ["mlp", "mlp learning_starts=25000"]),
+    "dmc_reacher_noise_learning_starts": ("dmc_reacher_noise", [
+        "mlp", "mlp learning_starts=25000", "lipsnet-l", "lipsnet-l learning_starts=25000"]),
     "dmc_cheetah_noise": ("dmc_reacher_noise", ["mlp", "lipsnet-l", "lipsnet-g"]),
     "dmc_cheetah_clean": ("dmc_reacher_clean", ["mlp", "lipsnet-l", "lipsnet-g"]),
     "dmc_walker_noise": ("dmc_reacher_noise", ["mlp", "lipsnet-l", "lipsnet-g"]),
@@ -140,12 +142,16 @@ def test_remaining_4_3_and_4_4_specs_keep_the_grids_protocol(name: str) -> None:
     (name, other) for name, (other, _) in REMAINING.items()
     if name.startswith(("dmc_methods", "dmc_cartpole", "dmc_reacher"))])
 def test_baseline_rows_are_the_first_grids_mlp_points(name: str, other: str) -> None:
-    """The MLP rows are the first grids' MLP points (the same names, hashes and [eval]), so
-    their finished points copied in are done, as the specs' headers say."""
-    mlp = [p for p in sweep.load_spec(SPECS / f"{name}.toml").points if p.label == "mlp"]
-    first = [p for p in sweep.load_spec(SPECS / f"{other}.toml").points if p.label == "mlp"]
-    assert [(p.name, p.config_hash, p.eval) for p in mlp] == \
-        [(p.name, p.config_hash, p.eval) for p in first] and len(mlp) == 5
+    """The MLP rows, and every other row the first grid has too, are the first grid's points
+    (the same names, hashes and [eval]), so its finished points copied in are done, as the
+    specs' headers say."""
+    points, first = (sweep.load_spec(SPECS / f"{n}.toml").points for n in (name, other))
+    shared = {p.label for p in points} & {p.label for p in first}
+    assert "mlp" in shared
+    for label in shared:
+        ours = [(p.name, p.config_hash, p.eval) for p in points if p.label == label]
+        assert ours == [(p.name, p.config_hash, p.eval) for p in first if p.label == label]
+        assert len(ours) == 5
 
 
 def test_remaining_4_3_specs_set_the_documented_constants() -> None:
