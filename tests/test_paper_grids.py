@@ -569,6 +569,7 @@ def test_4_3_seed_table_is_each_runs_scores_and_its_episodes_above_a_return(
     assert lines[("lipsnet-l", "return")] == \
         f"| lipsnet-l | return | {l_ret[0]:.1f} | - | {l_ret[1]:.1f} |"
     assert "episodes above" not in paper_4_3.seeds([tmp_path])
+    assert "| mlp (best) |" not in paper_4_3.seeds([tmp_path], best=True)  # none has best/
     assert paper_4_3.main(["seeds", str(tmp_path), "--above", "-1",
                            "--out", str(tmp_path / "s.md")]) == 0
     assert (tmp_path / "s.md").read_text() == text

@@ -241,7 +241,7 @@ def seed_table(sweep: Sweep, group: Group, noise: str, *, digits: Mapping[str, i
     over its episodes (the numbers the summary tables summarise), and with ``above`` a third,
     how many of its episodes returned more than ``above``: a return mean hides whether a policy
     solves some episodes or none. ``best``: the runs' ``best/`` policies. A seed without a
-    result is ``-``.
+    result is ``-``; a row without any is left out.
     """
     seeds = sorted(group.seeds)
     lines = ["| row | seed | " + " | ".join(map(str, seeds)) + " |",
@@ -250,6 +250,8 @@ def seed_table(sweep: Sweep, group: Group, noise: str, *, digits: Mapping[str, i
               json.dumps(p["options"].get("obs_noise", 0)) == json.dumps(group.train_noise)]
     for actor, label in group.actors.items():
         row = best_row(label) if best else label
+        if not sweep.data.scores.get((group.env, noise, row, "return")):
+            continue  # no run of the row has finished
         name = f"{actor}{' (best)' if best else ''}"
         for metric, title in (("return", "return"), ("fluctuation", "fluctuation ratio")):
             score = sweep.data.scores.get((group.env, noise, row, metric), {})
