@@ -18,9 +18,10 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
   ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_reacher_noise`` and
   ``landscape`` of the page's seed-0 zoo entries of reacher with noise (the MLP and
   LipsNet-L at K_init 50, 5 and 1: their saved actors);
-- ``paper43_reacher_k_init.png`` (results-paper-4.3.md): ``agents.plot --eval`` of the
-  reacher-with-noise runs' evaluation curves, the MLP and LipsNet-L at K_init 50, 5 and 1,
-  ``docs/results/dmc_4_3/dmc_reacher_noise{,_k_init}/*/eval.csv``.
+- ``paper43_reacher_{k_init,learning_starts,clean}.png`` (results-paper-4.3.md):
+  ``agents.plot --eval`` of the reacher runs' evaluation curves (with noise: the MLP and
+  LipsNet-L at K_init 50, 5 and 1; both with updates from transition 1000 and from 25 000;
+  without noise), ``docs/results/dmc_4_3/dmc_reacher_*/*/eval.csv``.
 
 The other figures need the runs or policies they were drawn from (their pages name the
 commands): ``learning_sanity.png``, ``actors_rollouts.png``, ``paper41_fig2.png`` and the
@@ -76,20 +77,34 @@ def dmc_budget_pilot() -> None:
         plot_runs(list(groups.values()), FIGURES / "dmc_budget_pilot.png", source="eval")
 
 
-def reacher_k_init() -> None:
-    """Section 4.3's reacher with noise: the evaluation curves of the MLP, LipsNet-L at table
-    13's K_init 50 and at K_init 5 and 1, from the committed copies of the two grids' runs."""
+def eval_curves(rows: dict[str, tuple[str, str]], out: str) -> None:
+    """``agents.plot --eval`` of committed reacher runs: the IQM of their periodic evaluations
+    over seeds with its 95 % band, one curve per ``label -> (grid, glob)``, the grid's runs
+    under ``docs/results/dmc_4_3/``."""
     from agents.analysis.curves import RunGroup, plot_runs
 
-    grids = RESULTS / "dmc_4_3"
-    rows = {"mlp": ("dmc_reacher_noise", "*__mlp__s*"),
-            "lipsnet-l K_init 50": ("dmc_reacher_noise", "*__lipsnet-l__s*"),
-            "lipsnet-l K_init 5": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-5__s*"),
-            "lipsnet-l K_init 1": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-1__s*")}
     groups = [RunGroup("SmoothGym/ReacherEasy-v0", label,
-                       sorted((grids / grid).glob(pattern)))
+                       sorted((RESULTS / "dmc_4_3" / grid).glob(pattern)))
               for label, (grid, pattern) in rows.items()]
-    plot_runs(groups, FIGURES / "paper43_reacher_k_init.png", source="eval")
+    plot_runs(groups, FIGURES / out, source="eval")
+
+
+def reacher_curves() -> None:
+    """Section 4.3's reacher curves: with noise, the MLP and LipsNet-L at table 13's K_init 50
+    and at K_init 5 and 1; the same with updates from the end of the random steps; and
+    without noise."""
+    mlp, lipsnet_l = ("dmc_reacher_noise", "*__mlp__s*"), ("dmc_reacher_noise", "*__lipsnet-l__s*")
+    eval_curves({"mlp": mlp, "lipsnet-l K_init 50": lipsnet_l,
+                 "lipsnet-l K_init 5": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-5__s*"),
+                 "lipsnet-l K_init 1": ("dmc_reacher_noise_k_init", "*__lipsnet-l-k-init-1__s*")},
+                "paper43_reacher_k_init.png")
+    later = "dmc_reacher_noise_learning_starts"
+    eval_curves({"mlp": mlp, "mlp learning_starts=25000": (later, "*__mlp-learning-starts*"),
+                 "lipsnet-l": lipsnet_l,
+                 "lipsnet-l learning_starts=25000": (later, "*__lipsnet-l-learning-starts*")},
+                "paper43_reacher_learning_starts.png")
+    eval_curves({actor: ("dmc_reacher_clean", f"*__{actor}__s*") for actor in ("mlp", "lipsnet-l")},
+                "paper43_reacher_clean.png")
 
 
 def run(*argv: str) -> None:
@@ -99,7 +114,7 @@ def run(*argv: str) -> None:
 def main() -> None:
     actors()
     dmc_budget_pilot()
-    reacher_k_init()
+    reacher_curves()
     run("benchmarks/infadp_lqr.py", "--summary",
         *sorted(str(p.relative_to(REPO)) for p in RESULTS.glob("infadp_lqr_linear60k_s*.json")),
         *sorted(str(p.relative_to(REPO)) for p in RESULTS.glob("infadp_lqr_n10_v256_s*.json")),
