@@ -570,6 +570,15 @@ def test_4_3_seed_table_is_each_runs_scores_and_its_episodes_above_a_return(
         f"| lipsnet-l | return | {l_ret[0]:.1f} | - | {l_ret[1]:.1f} |"
     assert "episodes above" not in paper_4_3.seeds([tmp_path])
     assert "| mlp (best) |" not in paper_4_3.seeds([tmp_path], best=True)  # none has best/
+    path = next(tmp_path.glob("*__mlp__s1__*")) / "sweep_eval.json"
+    result = json.loads(path.read_text())
+    result["best"] = {"step": 500, "results": {
+        label: {"return_mean": 2.0, "fluctuation_mean": 0.5, "returns": [1.0, 2.0, 3.0]}
+        for label in ("paper", "0")}}
+    path.write_text(json.dumps(result))
+    best = paper_4_3.seeds([tmp_path], best=True, above=1.5)
+    assert "| mlp (best) | return | - | 2.0 | - |" in best
+    assert "| mlp (best) | episodes above 1.5 (of 3) | - | 2 | - |" in best
     assert paper_4_3.main(["seeds", str(tmp_path), "--above", "-1",
                            "--out", str(tmp_path / "s.md")]) == 0
     assert (tmp_path / "s.md").read_text() == text
