@@ -106,6 +106,11 @@ def setting(train_noise: object) -> str:
     return "clean" if train_noise in (0, 0.0, None) else "noise"
 
 
+def trained_how(train_noise: object) -> str:
+    """How a grid was trained, in words: ``"with table 15's noise"`` or ``"without noise"``."""
+    return "with table 15's noise" if setting(train_noise) == "noise" else "without noise"
+
+
 def paper_for(env: str, train_noise: object
               ) -> Callable[[str, float | None], tuple[str, str] | None]:
     """The paper's cell for (actor, evaluation noise) where the setting is the paper's: trained
@@ -129,8 +134,7 @@ def report(sweep_dirs: list[Path]) -> str:
     for sweep, groups in task_sweeps(sweep_dirs, list(IDS.values())):
         lines += missing_lines(sweep)
         for group in groups:
-            trained = ("with table 15's noise" if setting(group.train_noise) == "noise"
-                       else "without noise")
+            trained = trained_how(group.train_noise)
             tables = "5 and 6" if setting(group.train_noise) == "noise" else "3 and 4"
             task = TASKS[group.env]
             if tables == "3 and 4" and set(group.actors) & set(APPENDIX.get(task, {})):
@@ -156,12 +160,11 @@ def seeds(sweep_dirs: list[Path], best: bool = False, above: float | None = None
     for sweep, groups in task_sweeps(sweep_dirs, list(IDS.values())):
         lines += missing_lines(sweep)
         for group in groups:
-            noisy = setting(group.train_noise) == "noise"
-            noise = "paper" if noisy else "0"
+            noise = "paper" if setting(group.train_noise) == "noise" else "0"
             if noise not in sweep.data.noise.get(group.env, []):
                 raise ValueError(f"{sweep.path}: no evaluation at noise {noise} on {group.env}")
-            how = "with table 15's noise" if noisy else "without noise"
-            lines += [f"### {group.env} ({TASKS[group.env]}), trained and evaluated {how}: "
+            lines += [f"### {group.env} ({TASKS[group.env]}), trained and evaluated "
+                      f"{trained_how(group.train_noise)}: "
                       f"the {'best/' if best else 'final'} policies seed by seed", "",
                       *seed_table(sweep, group, noise, digits=DIGITS, best=best, above=above),
                       ""]

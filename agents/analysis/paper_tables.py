@@ -246,8 +246,9 @@ def seed_table(sweep: Sweep, group: Group, noise: str, *, digits: Mapping[str, i
     seeds = sorted(group.seeds)
     lines = ["| row | seed | " + " | ".join(map(str, seeds)) + " |",
              "|---" * (2 + len(seeds)) + "|"]
-    points = [p for p in read_sweep(sweep.path)["points"] if p["env"] == group.env and
-              json.dumps(p["options"].get("obs_noise", 0)) == json.dumps(group.train_noise)]
+    points = [] if above is None else [
+        p for p in read_sweep(sweep.path)["points"] if p["env"] == group.env and
+        json.dumps(p["options"].get("obs_noise", 0)) == json.dumps(group.train_noise)]
     for actor, label in group.actors.items():
         row = best_row(label) if best else label
         if not sweep.data.scores.get((group.env, noise, row, "return")):
