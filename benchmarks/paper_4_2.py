@@ -23,8 +23,9 @@ means over its evaluation episodes of the episode return (sum of the rewards of 
 episode) and of the fluctuation ratio (eq. 3, rad).
 
 ``ktrace`` draws LipsNet-G's global K over training (the ``k_mean`` column of each run's
-``progress.csv``), one line per run, per task, and with ``--json`` keeps the traces (every
-``--every`` env steps) so that ``ktrace --from-json`` redraws the figure without the runs::
+``progress.csv``), one line per run, per task, prints each run's first and last K, and with
+``--json`` keeps the traces (every ``--every`` env steps) so that ``ktrace --from-json``
+redraws the figure without the runs (:mod:`agents.analysis.k_traces`)::
 
     python benchmarks/paper_4_2.py ktrace runs/sweeps/paper_4_2_lipsnet_g --out k.png --json k.json
 """
@@ -32,7 +33,6 @@ episode) and of the fluctuation ratio (eq. 3, rad).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 import time
@@ -40,6 +40,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agents.analysis.k_traces import add_ktrace_parser, ktrace_command
 from agents.analysis.paper_tables import (
     FOOTNOTE,
     Reference,
@@ -254,63 +255,10 @@ def _protocols(sweep_dir: Path, spec: Path | None) -> dict[str, dict[str, Any]]:
     return {p["env"]: p["eval"] for p in json.loads(path.read_text())["points"]}
 
 
-def k_traces(sweep_dir: Path, every: int = 2000) -> list[dict[str, Any]]:
-    """LipsNet-G's ``k_mean`` over env steps of every LipsNet-G point of a sweep that has a
-    ``progress.csv`` (finished or not): ``{"env", "label", "seed", "step", "k"}`` per run,
-    the first logged episode at or past each multiple of ``every`` steps."""
-    from agents.sweep.state import read_sweep
-
-    traces = []
-    for p in read_sweep(sweep_dir)["points"]:
-        progress = sweep_dir / p["name"] / "progress.csv"
-        if not str(p.get("options", {}).get("actor", "")).startswith("lipsnet-g") or \
-                not progress.is_file():
-            continue
-        steps, ks, mark = [], [], 0
-        with progress.open() as f:
-            for row in csv.DictReader(f):
-                if row.get("k_mean") and int(row["step"]) >= mark:
-                    steps.append(int(row["step"]))
-                    ks.append(float(row["k_mean"]))
-                    mark = (int(row["step"]) // every + 1) * every
-        if steps:
-            traces.append({"env": p["env"], "label": p["label"], "seed": p["seed"],
-                           "step": steps, "k": ks})
-    if not traces:
-        raise ValueError(f"{sweep_dir}: no LipsNet-G run with a k_mean column in progress.csv")
-    return traces
-
-
-def k_figure(traces: list[dict[str, Any]], out: Path) -> None:
-    """One panel per task: each run's K over env steps, a colour per variant, and the line
-    style of :func:`agents.analysis.colors.styles` where variants share a colour."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from agents.analysis.colors import styles
-
-    envs = list(dict.fromkeys(t["env"] for t in traces))
-    style = styles(t["label"] for t in traces)
-    fig, axes = plt.subplots(1, len(envs), figsize=(5.2 * len(envs), 3.8), squeeze=False,
-                             layout="constrained")
-    for ax, env in zip(axes[0], envs, strict=True):
-        seen = set()
-        for t in (t for t in traces if t["env"] == env):
-            s = style[t["label"]]
-            ax.plot([step / 1e3 for step in t["step"]], t["k"], color=s.color,
-                    linestyle=s.linestyle, linewidth=1.2,
-                    label=None if t["label"] in seen else t["label"])
-            seen.add(t["label"])
-        task = TASKS.get(env, env)
-        ax.set_title(f"{TITLES.get(task, task)}: LipsNet-G's K over training")
-        ax.set_xlabel("env steps (thousands)")  # full numbers overlap at 800 000 steps
-        ax.set_ylabel("K (LipsNet-G's Lipschitz constant)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
+def k_title(sweep: str, env: str) -> str:
+    """A ``ktrace`` panel's title: the task as the paper names it."""
+    task = TASKS.get(env, env)
+    return f"{TITLES.get(task, task)}: LipsNet-G's K over training"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -324,24 +272,11 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--spec", type=Path, help="take the protocol from this spec (before the "
                                              "sweep has written SWEEP_DIR/sweep.json)")
     m.add_argument("--tasks", nargs="+", choices=sorted(IDS), default=list(IDS))
-    k = sub.add_parser("ktrace", help="LipsNet-G's K over training (progress.csv), a figure")
-    k.add_argument("sweep_dirs", type=Path, nargs="*", metavar="SWEEP_DIR")
-    k.add_argument("--from-json", type=Path, help="draw the traces a --json run kept")
-    k.add_argument("--json", type=Path, help="also keep the traces here")
-    k.add_argument("--every", type=int, default=2000, help="env steps between kept points")
-    k.add_argument("--out", type=Path, required=True, help="the figure (png, svg, pdf)")
+    add_ktrace_parser(sub)
     args = ap.parse_args(argv)
     try:
         if args.command == "ktrace":
-            if bool(args.sweep_dirs) == bool(args.from_json):
-                raise ValueError("give SWEEP_DIR... or --from-json JSON, not both")
-            if args.every < 1:
-                raise ValueError(f"--every must be >= 1, got {args.every}")
-            traces = (json.loads(args.from_json.read_text()) if args.from_json else
-                      [t for d in args.sweep_dirs for t in k_traces(d, args.every)])
-            if args.json:
-                args.json.write_text(json.dumps(traces) + "\n")
-            k_figure(traces, args.out)
+            print(ktrace_command(args, k_title), end="")
             print(f"wrote {args.out}")
             return 0
         if args.command == "mpc":

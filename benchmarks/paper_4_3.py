@@ -9,6 +9,7 @@ paper::
     python benchmarks/paper_4_3.py seeds runs/sweeps/dmc_reacher_noise --above 800
     python benchmarks/paper_4_3.py figure runs/sweeps/dmc_*_noise --out fig11.png
     python benchmarks/paper_4_3.py landscape MLP_RUN LIPSNET_L_RUN --out fig10.png
+    python benchmarks/paper_4_3.py ktrace runs/sweeps/dmc_reacher_clean --json k.json --out k.png
 
 ``table`` prints one table per task and training setting: rows = (evaluation noise, actor),
 the final and the best (``best/``) policies, our IQM [95 % CI] and mean ± std over seeds
@@ -29,6 +30,9 @@ the first action component ``a_1`` over the first two observations ``x_1, x_2`` 
 angles, over [-pi, pi]: the paper does not give its range) with the others fixed at
 ``[0.1, 0.1, 0, 0]``, the paper's probe, and prints the 90th and 99th percentiles of each
 surface's slope ``|grad a_1|`` per radian (finite differences on the 101 x 101 grid).
+``ktrace`` draws the LipsNet runs' K over training from their ``progress.csv``, a panel per
+grid, prints each run's first and last K, and with ``--json`` keeps the traces, which
+``ktrace --from-json`` draws again without the runs (:mod:`agents.analysis.k_traces`).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from agents.analysis.colors import color_of
+from agents.analysis.k_traces import add_ktrace_parser, ktrace_command
 from agents.analysis.paper_tables import (
     FOOTNOTE,
     describe,
@@ -309,8 +314,12 @@ def main(argv: list[str] | None = None) -> int:
     g = sub.add_parser("landscape", help="figure 10's layout from trained reacher runs")
     g.add_argument("run_dirs", type=Path, nargs="+", metavar="RUN_DIR")
     g.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    add_ktrace_parser(sub)
     args = ap.parse_args(argv)
     try:
+        if args.command == "ktrace":
+            print(ktrace_command(args), end="")
+            return 0
         if args.command == "landscape":
             print(landscape(args.run_dirs, args.out), end="")
             return 0

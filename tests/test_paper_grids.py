@@ -470,37 +470,54 @@ def test_4_2_table_and_a_resumable_mpc_row(scripts: Any, tmp_path: Path) -> None
         f"{np.mean(whole.returns):.4f} ± {np.std(whole.returns):.4f}"
 
 
-def test_4_2_k_traces_keep_lipsnet_g_s_k_every_n_steps_and_redraw_from_json(
+def test_k_traces_keep_each_lipsnet_runs_k_every_n_steps_and_redraw_from_json(
         scripts: Any, tmp_path: Path) -> None:
+    from agents.analysis.k_traces import k_table, k_traces
+
     _, paper_4_2 = scripts
     env = "SmoothGym/VehicleSine-v0"
     points = [{"name": f"p{i}", "env": env, "label": label, "seed": i, "eval": {},
                "options": {"actor": actor}} for i, (label, actor) in
-              enumerate([("fast", "lipsnet-g-env"), ("slow", "lipsnet-g-env"),
+              enumerate([("fast", "lipsnet-g-env"), ("slow", "lipsnet-l-env"),
                          ("mlp", "mlp")])]
-    (tmp_path / "sweep.json").write_text(json.dumps({"points": points}))
+    (tmp_path / "sweep.json").write_text(json.dumps({"name": "grid", "points": points}))
     for i, p in enumerate(points):
         (tmp_path / p["name"]).mkdir()
         rows = ["step,episode,return,k_mean"] + [
             f"{150 * k},{k},-1.0,{'' if p['label'] == 'mlp' else 5 - i - k / 10}"
-            for k in range(1, 21)]
+            for k in range(1, 21 - i)]
         (tmp_path / p["name"] / "progress.csv").write_text("\n".join(rows) + "\n")
-    traces = paper_4_2.k_traces(tmp_path, every=1000)
-    assert [(t["label"], t["seed"]) for t in traces] == [("fast", 0), ("slow", 1)]
-    # logged at 150, 300, ...: the first row at or past 0, 1000, 2000 and 3000 steps
+    traces = k_traces(tmp_path, every=1000)
+    # the MLP logs no K; a run is named by its sweep, label and seed
+    assert [(t["sweep"], t["label"], t["seed"]) for t in traces] == [("grid", "fast", 0),
+                                                                     ("grid", "slow", 1)]
+    # logged at 150, 300, ...: the first row at or past 0, 1000, 2000 and 3000 steps, and the
+    # last row (2850 for the run logged to 19 * 150 steps)
     assert traces[0]["step"] == [150, 1050, 2100, 3000]
-    assert traces[1]["k"] == pytest.approx([4 - 0.1, 4 - 0.7, 4 - 1.4, 4 - 2.0])
+    assert traces[1]["step"] == [150, 1050, 2100, 2850]
+    assert traces[1]["k"] == pytest.approx([4 - 0.1, 4 - 0.7, 4 - 1.4, 4 - 1.9])
+    table = k_table(traces).splitlines()
+    assert table[0] == "| sweep | env | label | K | seed 0 | seed 1 |"
+    assert table[2:] == ["| grid | VehicleSine-v0 | fast | first (step) | 4.90 (150) | - |",
+                         "| grid | VehicleSine-v0 | fast | last (step) | 3.00 (3,000) | - |",
+                         "| grid | VehicleSine-v0 | slow | first (step) | - | 3.90 (150) |",
+                         "| grid | VehicleSine-v0 | slow | last (step) | - | 2.10 (2,850) |"]
     out, kept = tmp_path / "k.png", tmp_path / "k.json"
     assert paper_4_2.main(["ktrace", str(tmp_path), "--every", "1000", "--out", str(out),
                            "--json", str(kept)]) == 0
     assert json.loads(kept.read_text()) == traces and out.stat().st_size > 0
-    assert paper_4_2.main(["ktrace", "--from-json", str(kept), "--out", str(out)]) == 0
+    out.unlink()
+    assert paper_4_2.main(["ktrace", "--from-json", str(kept), str(kept), "--out",
+                           str(out)]) == 0
+    assert out.stat().st_size > 0
     with pytest.raises(SystemExit):
         paper_4_2.main(["ktrace", str(tmp_path), "--from-json", str(kept), "--out", str(out)])
+    with pytest.raises(SystemExit):
+        paper_4_2.main(["ktrace", str(tmp_path), "--every", "0", "--out", str(out)])
     (tmp_path / "p0" / "progress.csv").unlink()
     (tmp_path / "p1" / "progress.csv").unlink()
-    with pytest.raises(ValueError, match="no LipsNet-G run"):
-        paper_4_2.k_traces(tmp_path)
+    with pytest.raises(ValueError, match="no run with a k_mean column"):
+        k_traces(tmp_path)
 
 
 def test_4_3_tables_set_the_papers_cells_beside_its_settings_only(tmp_path: Path,
