@@ -295,6 +295,17 @@ def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> str:
     return "\n".join(rows) + "\n"
 
 
+def k_title(sweep: str, env: str) -> str:
+    """A ``ktrace`` panel's title from the grid's name, ``dmc_TASK_{noise,clean}[_VARIANT]``:
+    the task, its training noise and the variant (``reacher with noise: k init``)."""
+    task = TASKS.get(env, env)
+    for part, words in (("_noise", "with noise"), ("_clean", "without noise")):
+        if part in sweep:
+            variant = sweep.split(part, 1)[1].strip("_").replace("_", " ")
+            return f"{task} {words}" + (f": {variant}" if variant else "")
+    return f"{task}: {sweep}"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -318,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.command == "ktrace":
-            print(ktrace_command(args), end="")
+            print(ktrace_command(args, k_title), end="")
             return 0
         if args.command == "landscape":
             print(landscape(args.run_dirs, args.out), end="")

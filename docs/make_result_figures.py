@@ -21,7 +21,9 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
 - ``paper43_reacher_{k_init,learning_starts,clean}.png`` (results-paper-4.3.md):
   ``agents.plot --eval`` of the reacher runs' evaluation curves (with noise: the MLP and
   LipsNet-L at K_init 50, 5 and 1; both with updates from transition 1000 and from 25 000;
-  without noise), ``docs/results/dmc_4_3/dmc_reacher_*/*/eval.csv``.
+  without noise), ``docs/results/dmc_4_3/dmc_reacher_*/*/eval.csv``;
+- ``paper43_k_traces.png`` (results-paper-4.3.md, the LipsNet runs' K over training):
+  ``benchmarks/paper_4_3.py ktrace --from-json`` of ``docs/results/dmc_4_3/*/k_traces.json``.
 
 The other figures need the runs or policies they were drawn from (their pages name the
 commands): ``learning_sanity.png``, ``actors_rollouts.png``, ``paper41_fig2.png`` and the
@@ -43,6 +45,12 @@ FIGURES = DOCS / "figures"
 RESULTS = DOCS / "results"
 #: The paper-budget section 4.2 grid: SPIL with table 10's settings for 25 000 iterations.
 PAPER42_SETTING = "paper figure 14's setting (SPIL, table 10, 25 000 iterations)"
+#: Section 4.3's actors (tables 3-6), in the paper's order.
+ACTORS = ("mlp", "lipsnet-g", "lipsnet-l")
+#: The section 4.3 grids whose LipsNet runs' K traces are kept, in the page's order.
+K_TRACES = [str(RESULTS / "dmc_4_3" / grid / "k_traces.json") for grid in (
+    "dmc_reacher_noise", "dmc_reacher_noise_k_init", "dmc_reacher_noise_learning_starts",
+    "dmc_reacher_clean")]
 
 
 def actors() -> None:
@@ -103,7 +111,7 @@ def reacher_curves() -> None:
                  "lipsnet-l": lipsnet_l,
                  "lipsnet-l learning_starts=25000": (later, "*__lipsnet-l-learning-starts*")},
                 "paper43_reacher_learning_starts.png")
-    eval_curves({actor: ("dmc_reacher_clean", f"*__{actor}__s*") for actor in ("mlp", "lipsnet-l")},
+    eval_curves({actor: ("dmc_reacher_clean", f"*__{actor}__s*") for actor in ACTORS},
                 "paper43_reacher_clean.png")
 
 
@@ -132,6 +140,8 @@ def main() -> None:
     run("benchmarks/paper_4_3.py", "landscape",
         *(str(zoo / f"dmc-reacher-noise-td3-250k-{name}-s0") for name in landscapes),
         "--out", str(FIGURES / "paper43_fig10_reacher.png"))
+    run("benchmarks/paper_4_3.py", "ktrace", "--from-json", *K_TRACES,
+        "--out", str(FIGURES / "paper43_k_traces.png"))
     print(f"wrote the figures under {FIGURES}")
 
 

@@ -662,6 +662,13 @@ def test_the_4_3_page_s_tables_are_the_committed_results_tables(monkeypatch: Any
         lines = [line for line in text.splitlines()
                  if line.startswith("| ") and "| seed |" not in line]
         assert lines and [line for line in lines if line not in page] == []
+    # and the LipsNet runs' K at the start and end of training, from the kept traces
+    from agents.analysis.k_traces import k_table
+
+    traces = [t for d in committed if (d / "k_traces.json").is_file()
+              for t in json.loads((d / "k_traces.json").read_text())]
+    lines = k_table(traces).splitlines()[2:]
+    assert lines and [line for line in lines if line not in page] == []
 
 
 def test_the_4_2_lipsnet_g_section_is_the_committed_results_table(scripts: Any) -> None:
