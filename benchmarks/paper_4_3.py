@@ -205,13 +205,15 @@ def figure(sweep_dirs: list[Path], out: Path, best: bool = False) -> None:
                                    strict=True):
         for j, actor in enumerate(ACTORS):
             xs = np.arange(len(tasks)) + (j - (len(ACTORS) - 1) / 2) * width
+            labelled = False  # an actor's first bar names it (a task may lack the actor)
             for x, task in zip(xs, tasks, strict=True):
                 s = cells.get((task, actor), {}).get(metric)
                 if s is not None:
                     err = [[s.iqm - s.ci_low], [s.ci_high - s.iqm]] \
                         if np.isfinite(s.ci_low) else None
                     ax.bar(x, s.iqm, width, yerr=err, capsize=3, color=color_of(actor),
-                           label=actor if task == tasks[0] else None)
+                           label=None if labelled else actor)
+                    labelled = True
                 paper = PAPER["noise"][task][paper_actor(actor)][metric == "fluctuation"]
                 ax.plot(x, float(paper.split(" ±")[0]), "k_", ms=14, mew=2,
                         label="paper (mean)" if (j, task) == (0, tasks[0]) else None)

@@ -14,14 +14,15 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
   paper_figures.py redraw`` of their ``.npz``;
 - ``paper42_lipsnet_g_k.png`` (results-paper-4.2.md, LipsNet-G's K over training):
   ``benchmarks/paper_4_2.py ktrace --from-json docs/results/paper_4_2_lipsnet_g/k_traces.json``.
-- ``paper43_fig11_reacher.png`` and ``paper43_fig10_reacher.png`` (results-paper-4.3.md):
-  ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_reacher_noise`` and
+- ``paper43_fig11.png`` and ``paper43_fig10_reacher.png`` (results-paper-4.3.md):
+  ``benchmarks/paper_4_3.py figure`` of ``docs/results/dmc_4_3/dmc_{cartpole,reacher}_noise`` and
   ``landscape`` of the page's seed-0 zoo entries of reacher with noise (the MLP and
   LipsNet-L at K_init 50, 5 and 1: their saved actors);
 - ``paper43_reacher_{k_init,learning_starts,clean}.png`` (results-paper-4.3.md):
   ``agents.plot --eval`` of the reacher runs' evaluation curves (with noise: the MLP and
   LipsNet-L at K_init 50, 5 and 1; both with updates from transition 1000 and from 25 000;
-  without noise), ``docs/results/dmc_4_3/dmc_reacher_*/*/eval.csv``;
+  without noise), ``docs/results/dmc_4_3/dmc_reacher_*/*/eval.csv``, and
+  ``paper43_cartpole_noise.png``, the same of ``dmc_cartpole_noise``;
 - ``paper43_k_traces.png`` (results-paper-4.3.md, the LipsNet runs' K over training):
   ``benchmarks/paper_4_3.py ktrace --from-json`` of ``docs/results/dmc_4_3/*/k_traces.json``.
 
@@ -50,7 +51,7 @@ ACTORS = ("mlp", "lipsnet-g", "lipsnet-l")
 #: The section 4.3 grids whose LipsNet runs' K traces are kept, in the page's order.
 K_TRACES = [str(RESULTS / "dmc_4_3" / grid / "k_traces.json") for grid in (
     "dmc_reacher_noise", "dmc_reacher_noise_k_init", "dmc_reacher_noise_learning_starts",
-    "dmc_reacher_clean")]
+    "dmc_reacher_clean", "dmc_cartpole_noise")]
 
 
 def actors() -> None:
@@ -85,13 +86,14 @@ def dmc_budget_pilot() -> None:
         plot_runs(list(groups.values()), FIGURES / "dmc_budget_pilot.png", source="eval")
 
 
-def eval_curves(rows: dict[str, tuple[str, str]], out: str) -> None:
-    """``agents.plot --eval`` of committed reacher runs: the IQM of their periodic evaluations
-    over seeds with its 95 % band, one curve per ``label -> (grid, glob)``, the grid's runs
-    under ``docs/results/dmc_4_3/``."""
+def eval_curves(rows: dict[str, tuple[str, str]], out: str,
+                env: str = "SmoothGym/ReacherEasy-v0") -> None:
+    """``agents.plot --eval`` of committed runs of ``env``: the IQM of their periodic
+    evaluations over seeds with its 95 % band, one curve per ``label -> (grid, glob)``, the
+    grid's runs under ``docs/results/dmc_4_3/``."""
     from agents.analysis.curves import RunGroup, plot_runs
 
-    groups = [RunGroup("SmoothGym/ReacherEasy-v0", label,
+    groups = [RunGroup(env, label,
                        sorted((RESULTS / "dmc_4_3" / grid).glob(pattern)))
               for label, (grid, pattern) in rows.items()]
     plot_runs(groups, FIGURES / out, source="eval")
@@ -115,6 +117,12 @@ def reacher_curves() -> None:
                 "paper43_reacher_clean.png")
 
 
+def cartpole_curves() -> None:
+    """Section 4.3's cartpole curves: each actor trained with noise."""
+    eval_curves({actor: ("dmc_cartpole_noise", f"*__{actor}__s*") for actor in ACTORS},
+                "paper43_cartpole_noise.png", env="SmoothGym/CartpoleSwingup-v0")
+
+
 def run(*argv: str) -> None:
     subprocess.run([sys.executable, *argv], cwd=REPO, check=True)
 
@@ -123,6 +131,7 @@ def main() -> None:
     actors()
     dmc_budget_pilot()
     reacher_curves()
+    cartpole_curves()
     run("benchmarks/infadp_lqr.py", "--summary",
         *sorted(str(p.relative_to(REPO)) for p in RESULTS.glob("infadp_lqr_linear60k_s*.json")),
         *sorted(str(p.relative_to(REPO)) for p in RESULTS.glob("infadp_lqr_n10_v256_s*.json")),
@@ -133,8 +142,9 @@ def main() -> None:
     run("benchmarks/paper_4_2.py", "ktrace", "--from-json",
         str(RESULTS / "paper_4_2_lipsnet_g" / "k_traces.json"),
         "--out", str(FIGURES / "paper42_lipsnet_g_k.png"))
-    run("benchmarks/paper_4_3.py", "figure", str(RESULTS / "dmc_4_3" / "dmc_reacher_noise"),
-        "--out", str(FIGURES / "paper43_fig11_reacher.png"))
+    run("benchmarks/paper_4_3.py", "figure",
+        *(str(RESULTS / "dmc_4_3" / grid) for grid in ("dmc_cartpole_noise", "dmc_reacher_noise")),
+        "--out", str(FIGURES / "paper43_fig11.png"))
     zoo = REPO / "agents" / "model_zoo"
     landscapes = ("mlp", "lipsnet-l", "lipsnet-l-k-init-5", "lipsnet-l-k-init-1")
     run("benchmarks/paper_4_3.py", "landscape",

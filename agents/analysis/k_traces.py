@@ -21,6 +21,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.sweep.state import read_sweep
+
 __all__ = ["add_ktrace_parser", "draw_k_traces", "k_table", "k_traces", "ktrace_command"]
 
 #: The y axis: what ``k_mean`` is for each actor.
@@ -32,8 +34,6 @@ def k_traces(sweep_dir: str | Path, every: int = 2000) -> list[dict[str, Any]]:
     (finished or not): ``{"sweep", "env", "label", "seed", "step", "k"}`` per run, the first
     logged row at or past each multiple of ``every`` steps and the last row. ValueError if no
     point has one."""
-    from agents.sweep.state import read_sweep
-
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
     sweep_dir = Path(sweep_dir)
