@@ -138,6 +138,31 @@ def test_remaining_4_3_and_4_4_specs_keep_the_grids_protocol(name: str) -> None:
             assert (run.actor_options["k_init"], run.actor_options["penalty"]) == (50.0, lam)
 
 
+@pytest.mark.parametrize(("name", "actor", "k_inits"), [
+    ("dmc_reacher_noise_k_init", "lipsnet-l", [5.0, 1.0]),
+    ("dmc_reacher_noise_lipsnet_g_k_init", "lipsnet-g", [5.0])])
+def test_k_init_specs_change_only_k_init_from_the_reacher_noise_grid(
+        name: str, actor: str, k_inits: list[float]) -> None:
+    """The K_init experiments: the actor at each K_init, 5 seeds as one population, with
+    everything else (table 13, table 14's lambda, budget, noise, [eval]) the first grid's."""
+    from agents.sweep.groups import population_groups
+
+    s, like = (sweep.load_spec(SPECS / f"{n}.toml") for n in (name, "dmc_reacher_noise"))
+    first = resolved(next(p for p in like.points if p.label == actor))
+    labels = [f"{actor} k_init {k:g}" for k in k_inits]
+    groups = population_groups([(p, "new") for p in s.points], s.population_size)
+    assert [([p.label for p in g], [p.seed for p in g]) for g in groups] == \
+        [([label] * 5, [0, 1, 2, 3, 4]) for label in labels]
+    for p in s.points:
+        run = resolved(p)
+        k_init = k_inits[labels.index(p.label)]
+        assert run.actor == actor and run.actor_options == {**first.actor_options,
+                                                            "k_init": k_init}
+        assert run.algo_config == first.algo_config and run.obs_noise == first.obs_noise
+        assert (run.total_steps, run.eval_every) == (first.total_steps, first.eval_every)
+        assert p.eval == like.points[0].eval
+
+
 @pytest.mark.parametrize(("name", "other"), [
     (name, other) for name, (other, _) in REMAINING.items()
     if name.startswith(("dmc_methods", "dmc_cartpole", "dmc_reacher"))])

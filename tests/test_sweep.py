@@ -120,6 +120,11 @@ def test_variants_set_several_options_under_one_label() -> None:
     s = expand(text)
     assert [p.label for p in s.points] == ["lam-0.1", "lam-1e-3"]
     assert s.points[1].options["penalty"] == 1e-3 and s.baseline is None
+    # a single variant keeps the name its spec gave it (a single actor does not: "mlp")
+    one = expand('[grid]\nseed = [0, 1]\nvariant = [{label = "lam-0.1", actor = "lipsnet-l", '
+                 'penalty = 0.1}]\n' + TRAIN)
+    assert [p.label for p in one.points] == ["lam-0.1", "lam-0.1"]
+    assert "__lam-0.1__s1__" in one.points[1].name
 
 
 BAD_SPECS = {

@@ -264,11 +264,12 @@ def row_label(chosen: Mapping[str, Any], axes: Mapping[str, list[Any]],
     """What a report row calls a point: the varying axes except env and seed.
 
     Plain axes (algo, actor, method, variant) show their value, others ``key=value``; with
-    nothing varying, the actor (``mlp`` by default).
+    nothing varying, the actor (``mlp`` by default). A variant's label is shown even when it is
+    the only variant: the spec named that row.
     """
     parts = []
     for key, value in chosen.items():
-        if key in NOT_IN_LABEL or len(axes[key]) < 2:
+        if key in NOT_IN_LABEL or (len(axes[key]) < 2 and key != "variant"):
             continue
         if key == "variant":
             parts.append(value["label"])
