@@ -3,7 +3,8 @@
 Tables (IQM with bootstrap CIs, mean ± std), probability of improvement and figures of a sweep
 written by ``agents.sweep``: :func:`agents.analysis.report.write_report`, which documents them.
 ``--copy-results DIR`` copies instead the small files the numbers are made of into ``DIR``
-(:func:`agents.sweep.state.copy_results`), a directory to commit and report on later.
+(:func:`agents.sweep.state.copy_results`), a directory to commit and report on later, with the
+LipsNet runs' K over training beside them (:func:`agents.analysis.k_traces.keep_k_traces`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from agents.analysis import stats
+from agents.analysis.k_traces import keep_k_traces
 from agents.analysis.report import write_report
 from agents.sweep.state import copy_results
 
@@ -42,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--copy-results", type=Path, default=None, metavar="DIR",
                    help="instead of a report, copy sweep.json and each finished point's "
                         "status, evaluation, config and eval.csv (a few KiB, no weights) into "
-                        "DIR, which this command and the paper scripts read as the sweep")
+                        "DIR, which this command and the paper scripts read as the sweep, "
+                        "and the LipsNet runs' K over training (k_traces.json)")
     return p
 
 
@@ -58,6 +61,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.copy_results is not None:
             copied = copy_results(args.sweep_dir, args.copy_results)
             print(f"copied the results of {len(copied)} finished point(s) to {args.copy_results}")
+            kept = keep_k_traces(args.sweep_dir, args.copy_results, names=copied)
+            if kept is not None:
+                print(f"kept their LipsNet runs' K over training in {kept}")
             return 0
         out = write_report(args.sweep_dir, fmt=args.format, out=args.out,
                            baseline=args.baseline, confidence=args.confidence,

@@ -146,6 +146,29 @@ def test_copied_results_report_the_same_numbers_without_the_runs(tmp_path: Path)
         copy_results(sweep_dir, sweep_dir)
 
 
+def test_copied_results_keep_the_finished_lipsnet_runs_k_traces(tmp_path: Path) -> None:
+    """--copy-results also keeps the K over training of the LipsNet runs it copies (not of a
+    run that failed), which the paper scripts' ktrace draws; without LipsNet runs, none."""
+    from agents.analysis.k_traces import TRACES_FILE
+
+    sweep_dir = make_sweep(tmp_path / "sweep", missing=("lipsnet-l", 1))
+    for run_dir in sweep_dir.glob("*__lipsnet-l__*"):
+        seed = int(run_dir.name.split("__s")[1][0])
+        rows = ["step,episode,return,k_mean"] + [f"{1000 * k},{k},-1.0,{50 - k - seed}"
+                                                 for k in range(1, 6)]
+        (run_dir / "progress.csv").write_text("\n".join(rows) + "\n")
+    dest = tmp_path / "committed"
+    assert report_main([str(sweep_dir), "--copy-results", str(dest)]) == 0
+    traces = json.loads((dest / TRACES_FILE).read_text())
+    assert [(t["label"], t["seed"]) for t in traces] == [("lipsnet-l", 0), ("lipsnet-l", 2)]
+    # every 2000 steps (the first row at or past 0, 2000, 4000) and the last
+    assert traces[1]["step"] == [1000, 2000, 4000, 5000]
+    assert traces[1]["k"] == [47.0, 46.0, 44.0, 43.0]
+    plain = make_sweep(tmp_path / "plain")
+    assert report_main([str(plain), "--copy-results", str(tmp_path / "plain_copy")]) == 0
+    assert not (tmp_path / "plain_copy" / TRACES_FILE).exists()
+
+
 def test_figures_are_written(tmp_path: Path) -> None:
     sweep_dir = make_sweep(tmp_path)
     data = report.load_sweep(sweep_dir)

@@ -5,7 +5,8 @@ one global K, LipsNet-L's mean of K(x) over the update's batch); an MLP logs non
 LipsNet started saturated and never left, or grew its bound to act sharply enough, is read off
 that column (paper section 3: K bounds the actor's slope). The training logs stay in ``runs/``;
 :func:`k_traces` keeps each run's K every few thousand steps, small enough to commit beside a
-results page as JSON, and :func:`draw_k_traces` draws them again from it. The paper scripts'
+results page as JSON (``agents.report --copy-results`` keeps them beside the copied results:
+:func:`keep_k_traces`), and :func:`draw_k_traces` draws them again from it. The paper scripts'
 ``ktrace`` subcommand (:func:`add_ktrace_parser`, :func:`ktrace_command`) does both::
 
     python benchmarks/paper_4_3.py ktrace runs/sweeps/dmc_reacher_clean --json k.json --out k.png
@@ -17,23 +18,27 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
 from agents.sweep.state import read_sweep
 
-__all__ = ["add_ktrace_parser", "draw_k_traces", "k_table", "k_traces", "ktrace_command"]
+__all__ = ["TRACES_FILE", "add_ktrace_parser", "draw_k_traces", "k_table", "k_traces",
+           "keep_k_traces", "ktrace_command"]
 
+#: The traces kept beside a sweep's copied results.
+TRACES_FILE = "k_traces.json"
 #: The y axis: what ``k_mean`` is for each actor.
 K_LABEL = "K (LipsNet-G: its global K; LipsNet-L: batch mean of K(x))"
 
 
-def k_traces(sweep_dir: str | Path, every: int = 2000) -> list[dict[str, Any]]:
+def k_traces(sweep_dir: str | Path, every: int = 2000,
+             names: Collection[str] | None = None) -> list[dict[str, Any]]:
     """``k_mean`` over env steps of every point of a sweep whose ``progress.csv`` logs it
-    (finished or not): ``{"sweep", "env", "label", "seed", "step", "k"}`` per run, the first
-    logged row at or past each multiple of ``every`` steps and the last row. ValueError if no
-    point has one."""
+    (finished or not; with ``names``, of those points only): ``{"sweep", "env", "label",
+    "seed", "step", "k"}`` per run, the first logged row at or past each multiple of ``every``
+    steps and the last row. ValueError if no point has one."""
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
     sweep_dir = Path(sweep_dir)
@@ -41,7 +46,7 @@ def k_traces(sweep_dir: str | Path, every: int = 2000) -> list[dict[str, Any]]:
     traces = []
     for p in sweep["points"]:
         progress = sweep_dir / p["name"] / "progress.csv"
-        if not progress.is_file():
+        if (names is not None and p["name"] not in names) or not progress.is_file():
             continue
         steps: list[int] = []
         ks: list[float] = []
@@ -65,6 +70,20 @@ def k_traces(sweep_dir: str | Path, every: int = 2000) -> list[dict[str, Any]]:
         raise ValueError(f"{sweep_dir}: no run with a k_mean column in its progress.csv "
                          f"(only the LipsNet actors log one)")
     return traces
+
+
+def keep_k_traces(sweep_dir: str | Path, dest: str | Path,
+                  names: Collection[str] | None = None) -> Path | None:
+    """Write :func:`k_traces` of ``sweep_dir`` (its points ``names``) to
+    ``dest/k_traces.json``, beside a copy of its results (``agents.report --copy-results``);
+    None, and nothing written, if none of those runs logs a K."""
+    try:
+        traces = k_traces(sweep_dir, names=names)
+    except ValueError:
+        return None
+    path = Path(dest) / TRACES_FILE
+    path.write_text(json.dumps(traces) + "\n")
+    return path
 
 
 def k_table(traces: Sequence[dict[str, Any]]) -> str:
