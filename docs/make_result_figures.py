@@ -50,7 +50,8 @@ PAPER42_SETTING = "paper figure 14's setting (SPIL, table 10, 25 000 iterations)
 ACTORS = ("mlp", "lipsnet-g", "lipsnet-l")
 #: The section 4.3 grids whose LipsNet runs' K traces are kept, in the page's order.
 K_TRACES = [str(RESULTS / "dmc_4_3" / grid / "k_traces.json") for grid in (
-    "dmc_reacher_noise", "dmc_reacher_noise_k_init", "dmc_reacher_noise_learning_starts",
+    "dmc_reacher_noise", "dmc_reacher_noise_k_init", "dmc_reacher_noise_lipsnet_g_k_init",
+    "dmc_reacher_noise_learning_starts",
     "dmc_reacher_clean", "dmc_cartpole_noise")]
 
 
