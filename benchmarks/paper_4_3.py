@@ -299,12 +299,12 @@ def landscape(run_dirs: list[Path], out: Path, n: int = 101) -> str:
 
 def k_title(sweep: str, env: str) -> str:
     """A ``ktrace`` panel's title from the grid's name, ``dmc_TASK_{noise,clean}[_VARIANT]``:
-    the task, its training noise and the variant (``reacher with noise: k init``)."""
+    the task, its training noise (:func:`trained_how`) and the variant."""
     task = TASKS.get(env, env)
-    for part, words in (("_noise", "with noise"), ("_clean", "without noise")):
+    for part, train_noise in (("_noise", "paper"), ("_clean", 0)):
         if part in sweep:
             variant = sweep.split(part, 1)[1].strip("_").replace("_", " ")
-            return f"{task} {words}" + (f": {variant}" if variant else "")
+            return f"{task} {trained_how(train_noise)}" + (f": {variant}" if variant else "")
     return f"{task}: {sweep}"
 
 

@@ -174,8 +174,6 @@ def ktrace_command(args: argparse.Namespace,
     ``--json``, draw ``--out`` and return :func:`k_table` of the traces."""
     if bool(args.sweep_dirs) == bool(args.from_json):
         raise ValueError("give SWEEP_DIR... or --from-json JSON..., not both")
-    if args.every < 1:
-        raise ValueError(f"--every must be >= 1, got {args.every}")
     if args.from_json:
         traces = [t for path in args.from_json for t in json.loads(Path(path).read_text())]
     else:
