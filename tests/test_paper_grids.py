@@ -91,10 +91,12 @@ def test_paper_4_2_spec_is_table_10_with_the_presets() -> None:
 #: The section 4.3 / 4.4 specs beyond the first four grids: spec -> (the grid whose protocol
 #: (budget, training noise, [eval]) it keeps, its rows).
 REMAINING = {
-    "dmc_methods_reacher": ("dmc_reacher_noise", ["mlp", "caps", "l2c2", "mlp-sn", "lipsnet++",
-                                                  "action-penalty", "action-filter"]),
-    "dmc_methods_cartpole": ("dmc_cartpole_noise", ["mlp", "caps", "l2c2", "lipsnet++",
-                                                    "action-penalty", "action-filter"]),
+    "dmc_methods_reacher": ("dmc_reacher_noise", [
+        "mlp", "lipsnet-l", "lipsnet-g", "lipsnet-l k_init 5", "caps", "l2c2", "mlp-sn",
+        "lipsnet++", "action-penalty", "action-filter"]),
+    "dmc_methods_cartpole": ("dmc_cartpole_noise", [
+        "mlp", "lipsnet-l", "lipsnet-g", "caps", "l2c2", "lipsnet++", "action-penalty",
+        "action-filter"]),
     "dmc_reacher_mlp_sn": ("dmc_reacher_clean", ["mlp", "mlp-sn 5.0", "mlp-sn 5.5",
                                                  "mlp-sn 5.8", "mlp-sn 6.0"]),
     "dmc_cartpole_reward_penalty": ("dmc_cartpole_clean", [
@@ -134,7 +136,8 @@ def test_remaining_4_3_and_4_4_specs_keep_the_grids_protocol(name: str) -> None:
         assert run.obs_noise == resolved(like.points[0]).obs_noise
         assert p.eval == like.points[0].eval
         if p.label == "lipsnet-l":  # the env presets: K_init 50, table 14's lambda
-            lam = {"SmoothGym/CheetahRun-v0": 1e-7}.get(p.env, 1e-5)
+            lam = {"SmoothGym/CheetahRun-v0": 1e-7,
+                   "SmoothGym/CartpoleSwingup-v0": 1e-3}.get(p.env, 1e-5)
             assert (run.actor_options["k_init"], run.actor_options["penalty"]) == (50.0, lam)
 
 
@@ -163,19 +166,26 @@ def test_k_init_specs_change_only_k_init_from_the_reacher_noise_grid(
         assert p.eval == like.points[0].eval
 
 
+#: Rows of the remaining specs that other grids than their first one have run (copied in).
+ALSO_COPIED = {"dmc_methods_reacher": {"lipsnet-l k_init 5": "dmc_reacher_noise_k_init"}}
+
+
 @pytest.mark.parametrize(("name", "other"), [
     (name, other) for name, (other, _) in REMAINING.items()
     if name.startswith(("dmc_methods", "dmc_cartpole", "dmc_reacher"))])
 def test_baseline_rows_are_the_first_grids_mlp_points(name: str, other: str) -> None:
-    """The MLP rows, and every other row the first grid has too, are the first grid's points
-    (the same names, hashes and [eval]), so its finished points copied in are done, as the
-    specs' headers say."""
-    points, first = (sweep.load_spec(SPECS / f"{n}.toml").points for n in (name, other))
-    shared = {p.label for p in points} & {p.label for p in first}
-    assert "mlp" in shared
-    for label in shared:
+    """The MLP rows, and every other row the first grid (or :data:`ALSO_COPIED`'s) has too, are
+    that grid's points (the same names, hashes and [eval]), so its finished points copied in
+    are done, as the specs' headers say."""
+    points = sweep.load_spec(SPECS / f"{name}.toml").points
+    copied = {**ALSO_COPIED.get(name, {})}
+    first = {p.label for p in sweep.load_spec(SPECS / f"{other}.toml").points}
+    copied.update({label: other for label in first & {p.label for p in points}})
+    assert "mlp" in copied and set(ALSO_COPIED.get(name, {})) <= {p.label for p in points}
+    for label, grid in copied.items():
+        theirs = sweep.load_spec(SPECS / f"{grid}.toml").points
         ours = [(p.name, p.config_hash, p.eval) for p in points if p.label == label]
-        assert ours == [(p.name, p.config_hash, p.eval) for p in first if p.label == label]
+        assert ours == [(p.name, p.config_hash, p.eval) for p in theirs if p.label == label]
         assert len(ours) == 5
 
 
