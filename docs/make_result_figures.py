@@ -22,7 +22,7 @@ model zoo's saved actors, with the colours of ``agents.analysis.colors``:
   ``agents.plot --eval`` of the reacher runs' evaluation curves (with noise: the MLP and
   LipsNet-L at K_init 50, 5 and 1; both with updates from transition 1000 and from 25 000;
   without noise), ``docs/results/dmc_4_3/dmc_reacher_*/*/eval.csv``, and
-  ``paper43_cartpole_noise.png``, the same of ``dmc_cartpole_noise``;
+  ``paper43_cartpole_{noise,clean}.png``, the same of ``dmc_cartpole_{noise,clean}``;
 - ``paper43_k_traces.png`` (results-paper-4.3.md, the LipsNet runs' K over training):
   ``benchmarks/paper_4_3.py ktrace --from-json`` of ``docs/results/dmc_4_3/*/k_traces.json``.
 
@@ -52,7 +52,7 @@ ACTORS = ("mlp", "lipsnet-g", "lipsnet-l")
 K_TRACES = [str(RESULTS / "dmc_4_3" / grid / "k_traces.json") for grid in (
     "dmc_reacher_noise", "dmc_reacher_noise_k_init", "dmc_reacher_noise_lipsnet_g_k_init",
     "dmc_reacher_noise_learning_starts",
-    "dmc_reacher_clean", "dmc_cartpole_noise")]
+    "dmc_reacher_clean", "dmc_cartpole_noise", "dmc_cartpole_clean")]
 
 
 def actors() -> None:
@@ -119,9 +119,10 @@ def reacher_curves() -> None:
 
 
 def cartpole_curves() -> None:
-    """Section 4.3's cartpole curves: each actor trained with noise."""
-    eval_curves({actor: ("dmc_cartpole_noise", f"*__{actor}__s*") for actor in ACTORS},
-                "paper43_cartpole_noise.png", env="SmoothGym/CartpoleSwingup-v0")
+    """Section 4.3's cartpole curves: each actor trained with noise, and without."""
+    for noise in ("noise", "clean"):
+        eval_curves({actor: (f"dmc_cartpole_{noise}", f"*__{actor}__s*") for actor in ACTORS},
+                    f"paper43_cartpole_{noise}.png", env="SmoothGym/CartpoleSwingup-v0")
 
 
 def run(*argv: str) -> None:
