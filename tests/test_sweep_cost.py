@@ -65,3 +65,18 @@ def test_bad_arguments_fail_early(tmp_path: Path, cost: Any) -> None:
         cost.main([str(tmp_path / "missing")])
     with pytest.raises(SystemExit):
         cost.main([str(tmp_path), "--steps", "0"])
+
+
+def test_the_pages_cost_rows_are_the_committed_runs(cost: Any) -> None:
+    """The run side of results-paper-4.3.md's cost table (steps, wall hours, wall rate) is what
+    the committed status files give; the estimate's side is a measurement of its day."""
+    page = (REPO / "docs" / "results-paper-4.3.md").read_text()
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in page.splitlines()
+            if line.startswith("| dmc_") and line.count("|") == 9]
+    assert len(rows) >= 14
+    for sweep, label, members, steps, hours, rate, _, _ in rows:
+        tasks = {json.loads((t[0] / "point.json").read_text())["label"]: t
+                 for t in cost.populations(REPO / "docs" / "results" / "dmc_4_3" / sweep)}
+        run, wall_h, timed = cost.wall_rate(tasks[label])
+        assert (members, steps, hours, rate) == \
+            (str(len(tasks[label])), str(timed), f"{wall_h:.2f}", f"{run:.0f}")
