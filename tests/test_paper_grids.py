@@ -178,10 +178,10 @@ def test_baseline_rows_are_the_first_grids_mlp_points(name: str, other: str) -> 
     that grid's points (the same names, hashes and [eval]), so its finished points copied in
     are done, as the specs' headers say."""
     points = sweep.load_spec(SPECS / f"{name}.toml").points
-    copied = {**ALSO_COPIED.get(name, {})}
+    labels = {p.label for p in points}
     first = {p.label for p in sweep.load_spec(SPECS / f"{other}.toml").points}
-    copied.update({label: other for label in first & {p.label for p in points}})
-    assert "mlp" in copied and set(ALSO_COPIED.get(name, {})) <= {p.label for p in points}
+    copied = {**{label: other for label in first & labels}, **ALSO_COPIED.get(name, {})}
+    assert "mlp" in copied and set(copied) <= labels
     for label, grid in copied.items():
         theirs = sweep.load_spec(SPECS / f"{grid}.toml").points
         ours = [(p.name, p.config_hash, p.eval) for p in points if p.label == label]
