@@ -22,30 +22,36 @@ import argparse
 import json
 import statistics
 from pathlib import Path
+from typing import Any
 
 from agents.sweep.estimate import measure_rate
 from agents.sweep.spec import run_config
+from agents.sweep.state import POINT_FILE, STATUS_FILE, read_status
 
 
 def populations(sweep_dir: Path) -> list[list[Path]]:
     """The finished tasks of a sweep directory: each a list of its point dirs (a population's
     members in their order, or one point trained alone), in name order of the first."""
     tasks: dict[str, list[Path]] = {}
-    for status_file in sorted(sweep_dir.glob("*/status.json")):
-        status = json.loads(status_file.read_text())
+    for status_file in sorted(sweep_dir.glob(f"*/{STATUS_FILE}")):
+        status = read_status(status_file.parent)
         if status.get("state") != "done" or "train_s" not in status:
             continue
         members = status.get("population") or [status_file.parent.name]
-        if all((sweep_dir / m / "status.json").is_file() for m in members):
+        if all((sweep_dir / m / STATUS_FILE).is_file() for m in members):
             tasks.setdefault(members[0], [sweep_dir / m for m in members])
     return list(tasks.values())
 
 
+def point(run_dir: Path) -> dict[str, Any]:
+    """The point's ``point.json``: its name, label and options."""
+    return json.loads((run_dir / POINT_FILE).read_text())
+
+
 def wall_rate(members: list[Path]) -> tuple[float, float, int]:
     """Member env steps per wall second of a task's last attempt, its hours and its steps."""
-    status = json.loads((members[0] / "status.json").read_text())
-    total = json.loads((members[0] / "point.json").read_text())["options"]["total_steps"]
-    steps = int(total) - int(status.get("resumed_from", 0))
+    status = read_status(members[0])
+    steps = int(point(members[0])["options"]["total_steps"]) - int(status.get("resumed_from", 0))
     return len(members) * steps / status["train_s"], status["train_s"] / 3600, steps
 
 
@@ -69,13 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     ratios = []
     for sweep_dir in args.sweep_dirs:
         for members in populations(sweep_dir):
-            point = json.loads((members[0] / "point.json").read_text())
-            configs = [run_config(json.loads((m / "point.json").read_text())["options"])
-                       for m in members]
+            points = [point(m) for m in members]
             run, hours, steps = wall_rate(members)
-            planned = measure_rate(configs, args.steps)
+            planned = measure_rate([run_config(p["options"]) for p in points], args.steps)
             ratios.append(planned / run)
-            print(f"| {sweep_dir.name} | {point['label']} | {len(members)} | {steps} "
+            print(f"| {sweep_dir.name} | {points[0]['label']} | {len(members)} | {steps} "
                   f"| {hours:.2f} | {run:.0f} | {planned:.0f} | {planned / run:.2f} |")
     if ratios:
         print(f"\nratio (estimated rate / run's rate) over {len(ratios)} tasks: median "
