@@ -102,6 +102,8 @@ REMAINING = {
     "dmc_cartpole_reward_penalty": ("dmc_cartpole_clean", [
         "mlp", "action-penalty alpha=0.01", "action-penalty alpha=0.1", "action-penalty alpha=1"]),
     "dmc_cartpole_learning_starts": ("dmc_cartpole_clean", ["mlp", "mlp learning_starts=25000"]),
+    "dmc_cartpole_caps_sigma": ("dmc_cartpole_noise", ["mlp", "caps sigma=0.02",
+                                                       "caps sigma=0.002"]),
     "dmc_reacher_noise_learning_starts": ("dmc_reacher_noise", [
         "mlp", "mlp learning_starts=25000", "lipsnet-l", "lipsnet-l learning_starts=25000"]),
     "dmc_cheetah_noise": ("dmc_reacher_noise", ["mlp", "lipsnet-l", "lipsnet-g"]),
@@ -213,6 +215,11 @@ def test_remaining_4_3_specs_set_the_documented_constants() -> None:
         assert method(runs["action-filter"]) == ("action-filter", {"beta": 0.5,
                                                                    "observe": True})
         assert runs["mlp"].methods == () and runs["mlp"].actor == "mlp"
+    # the CAPS scale check: the methods grid's CAPS but for sigma
+    scaled = rows("dmc_cartpole_caps_sigma")
+    for sigma in (0.02, 0.002):
+        assert method(scaled[f"caps sigma={sigma:g}"]) == (
+            "caps", {**method(cartpole["caps"])[1], "sigma": sigma})
     assert reacher["mlp-sn"].actor_options["layer_norms"] == [5.8, 5.8, 5.8]
     for label, run in rows("dmc_reacher_mlp_sn").items():
         if label != "mlp":
