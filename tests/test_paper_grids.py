@@ -104,6 +104,8 @@ REMAINING = {
     "dmc_cartpole_learning_starts": ("dmc_cartpole_clean", ["mlp", "mlp learning_starts=25000"]),
     "dmc_cartpole_caps_sigma": ("dmc_cartpole_noise", ["mlp", "caps sigma=0.02",
                                                        "caps sigma=0.002"]),
+    "dmc_reacher_lipsnetpp_filter": ("dmc_reacher_noise", [
+        "mlp", "lipsnet++ filter_penalty=0.01", "lipsnet++ filter_penalty=0.001"]),
     "dmc_reacher_noise_learning_starts": ("dmc_reacher_noise", [
         "mlp", "mlp learning_starts=25000", "lipsnet-l", "lipsnet-l learning_starts=25000"]),
     "dmc_cheetah_noise": ("dmc_reacher_noise", ["mlp", "lipsnet-l", "lipsnet-g"]),
@@ -220,6 +222,11 @@ def test_remaining_4_3_specs_set_the_documented_constants() -> None:
     for sigma in (0.02, 0.002):
         assert method(scaled[f"caps sigma={sigma:g}"]) == (
             "caps", {**method(cartpole["caps"])[1], "sigma": sigma})
+    # the LipsNet++ filter check: the methods grid's LipsNet++ but for the filter penalty
+    filtered = rows("dmc_reacher_lipsnetpp_filter")
+    for penalty in (0.01, 0.001):
+        assert method(filtered[f"lipsnet++ filter_penalty={penalty:g}"]) == (
+            "lipsnet++", {**method(reacher["lipsnet++"])[1], "filter_penalty": penalty})
     assert reacher["mlp-sn"].actor_options["layer_norms"] == [5.8, 5.8, 5.8]
     for label, run in rows("dmc_reacher_mlp_sn").items():
         if label != "mlp":
