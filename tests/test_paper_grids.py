@@ -217,16 +217,15 @@ def test_remaining_4_3_specs_set_the_documented_constants() -> None:
         assert method(runs["action-filter"]) == ("action-filter", {"beta": 0.5,
                                                                    "observe": True})
         assert runs["mlp"].methods == () and runs["mlp"].actor == "mlp"
-    # the CAPS scale check: the methods grid's CAPS but for sigma
-    scaled = rows("dmc_cartpole_caps_sigma")
-    for sigma in (0.02, 0.002):
-        assert method(scaled[f"caps sigma={sigma:g}"]) == (
-            "caps", {**method(cartpole["caps"])[1], "sigma": sigma})
-    # the LipsNet++ filter check: the methods grid's LipsNet++ but for the filter penalty
-    filtered = rows("dmc_reacher_lipsnetpp_filter")
-    for penalty in (0.01, 0.001):
-        assert method(filtered[f"lipsnet++ filter_penalty={penalty:g}"]) == (
-            "lipsnet++", {**method(reacher["lipsnet++"])[1], "filter_penalty": penalty})
+    # the checks of one constant: the methods grid's method but for that option
+    for name, base, option, values in (
+            ("dmc_cartpole_caps_sigma", cartpole["caps"], "sigma", (0.02, 0.002)),
+            ("dmc_reacher_lipsnetpp_filter", reacher["lipsnet++"], "filter_penalty",
+             (0.01, 0.001))):
+        varied, (base_name, base_options) = rows(name), method(base)
+        for value in values:
+            assert method(varied[f"{base_name} {option}={value:g}"]) == (
+                base_name, {**base_options, option: value})
     assert reacher["mlp-sn"].actor_options["layer_norms"] == [5.8, 5.8, 5.8]
     for label, run in rows("dmc_reacher_mlp_sn").items():
         if label != "mlp":

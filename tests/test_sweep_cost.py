@@ -75,7 +75,7 @@ def test_the_pages_cost_rows_are_the_committed_runs(cost: Any) -> None:
             if line.startswith("| dmc_") and line.count("|") == 9]
     assert len(rows) >= 14
     for sweep, label, members, steps, hours, rate, _, _ in rows:
-        tasks = {json.loads((t[0] / "point.json").read_text())["label"]: t
+        tasks = {cost.point(t[0])["label"]: t
                  for t in cost.populations(REPO / "docs" / "results" / "dmc_4_3" / sweep)}
         run, wall_h, timed = cost.wall_rate(tasks[label])
         assert (members, steps, hours, rate) == \
